@@ -246,6 +246,8 @@ def dbstat_bytes(path: Path, table_prefix: str) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    parser.add_argument("--jobs", type=int, default=1000,
+                        help="jobs in the table while GET /api/jobs?limit=100 is loaded (default 1000)")
     options = parser.parse_args()
     steps = 4_000 if options.quick else 40_000
     curve_points = 10_000 if options.quick else 100_000
@@ -316,6 +318,8 @@ def main() -> None:
                          f"{http_time * 1e3:.1f}", f"{base_read * 1e3:.1f}",
                          f"{http_time / base_read:.2f}"))
 
+            # A realistic table: the list pages through many finished jobs, not just the 25 above.
+            make_jobs(url, max(0, options.jobs - len(job_ids) - len(curve_jobs)))
             asyncio.run(load(port, "/api/jobs?limit=100", 5, 5))  # warm-up
             latencies, failures = asyncio.run(load(port, "/api/jobs?limit=100", clients, per_client))
         finally:
@@ -324,8 +328,8 @@ def main() -> None:
         base_latencies = raw_list_latencies(db_path, clients, per_client)
         for q in (50, 99):
             ours_q, base_q = percentile(latencies, q), percentile(base_latencies, q)
-            rows.append((f"GET /api/jobs p{q}, {clients} clients (ms)", f"{ours_q * 1e3:.1f}",
-                         f"{base_q * 1e3:.2f}", f"{ours_q / base_q:.1f}"))
+            rows.append((f"GET /api/jobs p{q}, {clients} clients, {options.jobs} jobs (ms)", f"{ours_q * 1e3:.1f}",
+                         f"{base_q * 1e3:.2f}", f"{ours_q / base_q:.2f}"))
         rows.append((f"GET /api/jobs non-2xx of {len(latencies)}", str(len(failures)), "-", "-"))
 
     width = max(len(r[0]) for r in rows)
