@@ -12,89 +12,16 @@ they cost five times the rest of a frame on a CPU renderer.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
+from reprdice.rollouts import Rollout, record_rollout
 from reprdice.training.sinks import MetricSink
 
-ROLLOUT_FORMAT = "reprdice-rollout-v1"
 SOURCES = ("expert", "auxiliary", "policy")
 POINTS_PER_DATASET = 1500
-
-
-@dataclass
-class Rollout:
-    task: str
-    qpos: np.ndarray
-    """(T + 1, nq): the state before each action and after the last."""
-    qvel: np.ndarray
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    dt: float
-    """Simulated seconds between two recorded states."""
-    terminated: bool
-    seed: int
-
-    @property
-    def episode_return(self) -> float:
-        return float(self.rewards.sum())
-
-    def save(self, path: Path) -> Path:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, format=ROLLOUT_FORMAT, task=self.task, qpos=self.qpos,
-                            qvel=self.qvel, observations=self.observations,
-                            actions=self.actions, rewards=self.rewards, dt=self.dt,
-                            terminated=self.terminated, seed=self.seed)
-        return path
-
-    @classmethod
-    def load(cls, path: Path) -> "Rollout":
-        with np.load(path) as data:
-            if str(data["format"]) != ROLLOUT_FORMAT:
-                raise ValueError(f"{path}: not a reprdice rollout")
-            return cls(task=str(data["task"]), qpos=data["qpos"], qvel=data["qvel"],
-                       observations=data["observations"], actions=data["actions"],
-                       rewards=data["rewards"], dt=float(data["dt"]),
-                       terminated=bool(data["terminated"]), seed=int(data["seed"]))
-
-
-def record_rollout(policy: Any, task: str, seed: int, max_steps: int,
-                   deterministic: bool = True,
-                   env_options: dict[str, Any] | None = None) -> Rollout:
-    """One episode from ``reset(seed=seed)``, keeping the simulator state of every step."""
-    from reprdice import envs
-
-    env = envs.make(task, **(env_options or {}))
-    generator = torch.Generator().manual_seed(seed)
-    try:
-        obs, _ = env.reset(seed=seed)
-        env.action_space.seed(seed)
-        sim = env.unwrapped
-        qpos, qvel = [sim.data.qpos.copy()], [sim.data.qvel.copy()]
-        observations, actions, rewards = [np.asarray(obs, np.float32)], [], []
-        terminated = False
-        for _ in range(max_steps):
-            action = policy.act(observations[-1][None], deterministic=deterministic,
-                                generator=generator)[0]
-            obs, reward, terminated, truncated, _ = env.step(action)
-            qpos.append(sim.data.qpos.copy())
-            qvel.append(sim.data.qvel.copy())
-            observations.append(np.asarray(obs, np.float32))
-            actions.append(np.asarray(action, np.float32))
-            rewards.append(float(reward))
-            if terminated or truncated:
-                break
-        return Rollout(task=task, qpos=np.stack(qpos), qvel=np.stack(qvel),
-                       observations=np.stack(observations), actions=np.stack(actions),
-                       rewards=np.asarray(rewards, np.float32), dt=float(sim.dt),
-                       terminated=bool(terminated), seed=seed)
-    finally:
-        env.close()
 
 
 def render_video(rollout: Rollout, path: Path, width: int, height: int, fps: int) -> dict[str, Any]:

@@ -141,8 +141,8 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     ev.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.add_argument("--record", type=Path, default=None, metavar="DIR",
-                    help="Go2 tasks: also record the first evaluation episode for playback "
-                         "(qpos and foot contacts) as DIR/episode_0.npz")
+                    help="also record the first evaluation episode for playback (qpos per "
+                         "step; foot contacts on Go2) as DIR/episode_0.npz")
 
     experts = commands.add_parser("experts", help="show the shipped experts' manifest",
                                   description="Expert, medium and random returns of every task.")
@@ -316,11 +316,8 @@ def cmd_eval(args: argparse.Namespace) -> None:
     result = evaluate(policy, args.task, args.episodes, seed=args.seed,
                       deterministic=args.policy != "random", env_options=env_options)
     if args.record is not None:
-        from reprdice import envs
         from reprdice.evaluate import EVAL_SEED_OFFSET
-        if envs.get_spec(args.task).family != "go2":
-            raise ValueError(f"--record applies to the Go2 tasks, not {args.task}")
-        from reprdice.envs.go2.playback import record_rollout
+        from reprdice.rollouts import record_rollout
         record_rollout(policy, args.task, seed=EVAL_SEED_OFFSET + args.seed,
                        deterministic=args.policy != "random",
                        env_options=env_options).save(args.record / "episode_0.npz")

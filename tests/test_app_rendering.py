@@ -40,7 +40,7 @@ def test_evaluate_job_writes_video_rollout_and_projection(client, tiny_expert_da
     stream = next(line for line in probe.stderr.decode().splitlines() if "Video:" in line)
     assert "h264" in stream and "yuv420p" in stream and "160x120" in stream
 
-    from app.rendering import Rollout
+    from reprdice.rollouts import Rollout
     render_dir = Path(job["run_dir"])
     rollout = Rollout.load(render_dir / "rollouts" / "episode_0.npz")
     assert rollout.qpos.shape == (len(rollout.actions) + 1, 6) and rollout.dt > 0

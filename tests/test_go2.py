@@ -229,13 +229,13 @@ def test_cli_collect_and_eval_with_dynamics(tmp_path, capsys):
 
 @needs_package
 def test_playback_artifact_round_trip(tmp_path):
-    from reprdice.envs.go2.playback import Go2Rollout, record_rollout
+    from reprdice.rollouts import Rollout, record_rollout
     from reprdice.envs.go2.stock import StockController
 
     rollout = record_rollout(StockController(), "go2-walk", seed=2, max_steps=30,
                              env_options={"dynamics": "real"})
     path = rollout.save(tmp_path / "rollouts" / "episode_0.npz")
-    loaded = Go2Rollout.load(path)
+    loaded = Rollout.load(path)
     assert loaded.qpos.shape == (31, 19) and loaded.foot_contact.shape == (31, 4)
     assert loaded.actions.shape == (30, 12) and loaded.dt == CONTROL_DT
     assert np.array_equal(loaded.qpos, rollout.qpos) and loaded.dynamics == "real"

@@ -249,6 +249,20 @@ class Go2Env(gym.Env):
                 "body_velocity": self.body_velocity(),
                 "target_command": self.task_command.copy(), "fell": fell}
 
+    # ------------------------------------------------------------------ playback
+    def rollout_frame(self, info: dict[str, Any]) -> dict[str, Any]:
+        """Per-frame extras of a recorded rollout (:mod:`reprdice.rollouts`): seconds since
+        reset, the feet's contacts (bool, FOOT_GEOMS order) and normal forces (N)."""
+        return {"time": info["time"], "foot_contact": info["foot_contact"],
+                "foot_force": info["foot_force"]}
+
+    def rollout_metadata(self) -> dict[str, Any]:
+        """Constant extras of a recorded rollout: what replays it on the same model."""
+        return {"foot_names": np.array(FOOT_GEOMS), "joint_names": np.array(JOINT_NAMES),
+                "dynamics": self.dynamics.name, "model_source": self.source.kind,
+                "model_path": str(self.source.path) if self.source.path else "",
+                "model_xml": self.model_xml}
+
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
