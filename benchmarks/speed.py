@@ -50,7 +50,7 @@ from reprdice.algos.representation import (Representation, RepresentationConfig,
                                            make_learner)
 from reprdice.algos.valuedice import ValueDICE, ValueDICEConfig
 from reprdice.data import EpisodeDataset, Normalizer
-from reprdice.nets import DynamicsRepresentation
+from reprdice.nets import DynamicsRepresentation, flush_denormals
 
 # The authors' code on these machines (issue 3): updates/s on 1 and 2 threads, and the
 # float32 matmul speed those were measured against.
@@ -186,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(header))
     for threads in args.threads:
         torch.set_num_threads(threads)
+        flush_denormals()  # as training does
         for name, precision in itertools.product(names, args.precision):
             matmul = matmul_gflops()
             rate, cpu_rate, flops = measure(tables[precision][name](), args.seconds)

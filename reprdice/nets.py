@@ -40,6 +40,18 @@ def autocast(precision: str, device: torch.device) -> contextlib.AbstractContext
     return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
 
 
+def flush_denormals() -> None:
+    """Flush subnormal floats to zero in this process's CPU math (SSE3 FTZ/DAZ).
+
+    Softplus heads push some features towards zero and their products into the subnormal
+    range (below 1.2e-38), which x86 CPUs compute in microcode: measured here, pre-training
+    at k = 1024 fell from 25 to 1 update/s after about a thousand updates. Flushed, the
+    losses agree to every printed digit and the rate stays flat. Process-wide, so it is
+    called by the training entry points, not at import. No effect on GPUs.
+    """
+    torch.set_flush_denormal(True)
+
+
 def default_device() -> torch.device:
     """CUDA when it is there, CPU otherwise."""
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")

@@ -125,3 +125,13 @@ def test_artifact_with_mismatched_weights_or_missing_files_is_refused(tmp_path):
         Representation.load(tmp_path / "rep")
     meta = json.loads((tmp_path / "rep" / META_FILE).read_text())
     assert meta["format"] == "reprdice-representation-v1" and meta["absorbing"] is True
+
+
+def test_pretraining_flushes_subnormal_floats_which_cpus_compute_in_microcode():
+    # Left on, subnormals from near-zero softplus features slowed k=1024 pre-training 25x.
+    subnormal = 1e-40
+    torch.set_flush_denormal(False)
+    assert torch.tensor([subnormal]).mul(1.0).item() != 0.0
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2)
+    pretrain(tiny_data(), config, seed=0)
+    assert torch.tensor([subnormal]).mul(1.0).item() == 0.0

@@ -53,7 +53,7 @@ from reprdice.algos.base import (ImitationData, adam, config_from_dict, seeded,
                                  torch_generator)
 from reprdice.data import Normalizer, Transitions, TransitionSampler
 from reprdice.data.io import atomic_write
-from reprdice.nets import DynamicsRepresentation, autocast, check_precision
+from reprdice.nets import DynamicsRepresentation, autocast, check_precision, flush_denormals
 
 ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
@@ -304,6 +304,7 @@ def pretrain(data: ImitationData, config: RepresentationConfig, seed: int = 0,
     averaged over ``log_every`` updates and the held-out diagnostics every ``eval_every``
     updates and at the end. Tensors become floats only at those points.
     """
+    flush_denormals()
     learner = make_learner(data, config, seed, device)
     started = time.perf_counter()
     sums: dict[str, torch.Tensor] = {}

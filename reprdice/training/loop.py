@@ -28,7 +28,7 @@ from reprdice.algos import get_algorithm, make_config
 from reprdice.algos.base import Learner, load_imitation_data
 from reprdice.data.io import atomic_write
 from reprdice.evaluate import evaluate
-from reprdice.nets import default_device
+from reprdice.nets import default_device, flush_denormals
 from reprdice.training.sinks import JsonlSink, MetricSink, MultiSink
 
 
@@ -128,6 +128,7 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     run (its checkpoint stays) — the way tests simulate an interruption.
     """
     config.validate()
+    flush_denormals()
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     config_path, checkpoint_path = out / "config.json", out / "checkpoint.pt"
