@@ -262,3 +262,144 @@ def test_stock_controller_never_falls_in_twenty_full_episodes(task, dynamics):
     assert result.metrics["fell"]["mean"] == 0.0
     assert min(result.lengths) == 1000
     assert result.metrics["lin_vel_error"]["mean"] < 0.2
+
+
+# ---------------------------------------------------------------------- the trot in place
+def _leg_geometry(prefer: str):
+    from reprdice.envs.go2.trot import LegGeometry
+
+    return LegGeometry.from_model(go2_model.build_spec(
+        go2_model.resolve_source(prefer=prefer)).compile())
+
+
+def test_leg_kinematics_on_hand_checked_poses():
+    """The primitive Go2 has the published links: hips at (+-0.1934, +-0.0465), thigh joint
+    0.0955 further out, thigh and calf 0.213 each, straight down at zero angles."""
+    geometry = _leg_geometry("primitive")
+    hip, out, link = 0.1934, 0.0465 + 0.0955, 0.213
+    q = np.zeros((4, 3))
+    expected = np.array([[hip, -out, -2 * link], [hip, out, -2 * link],
+                         [-hip, -out, -2 * link], [-hip, out, -2 * link]])
+    assert geometry.forward(q) == pytest.approx(expected)
+    # Thigh swung back level (knee behind the hip), calf folded straight down again.
+    q[0] = [0.0, np.pi / 2, -np.pi / 2]
+    expected[0] = [hip - link, -out, -link]
+    # A straight left leg abducted by 0.3 rad: (0.0955, -0.426) turned about x.
+    q[1] = [0.3, 0.0, 0.0]
+    c, s = np.cos(0.3), np.sin(0.3)
+    expected[1] = [hip, 0.0465 + 0.0955 * c + 2 * link * s, 0.0955 * s - 2 * link * c]
+    # The default pose's knee: the foot a little behind the hip, 0.311 m below it.
+    q[2] = [0.0, 0.8, -1.5]
+    expected[2] = [-hip - link * (np.sin(0.8) + np.sin(-0.7)), -out,
+                   -link * (np.cos(0.8) + np.cos(-0.7))]
+    feet = geometry.forward(q)
+    assert feet == pytest.approx(expected, abs=1e-12)
+    assert geometry.inverse(feet) == pytest.approx(q, abs=1e-9)
+
+
+@pytest.mark.parametrize("prefer", SOURCES)
+def test_leg_kinematics_match_mujoco_and_invert(prefer):
+    source = go2_model.resolve_source(prefer=prefer)
+    model = go2_model.build_spec(source).compile()
+    geometry = _leg_geometry(prefer)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    joints = [model.joint(name).id for name in go2_model.JOINT_NAMES]
+    feet = [model.geom(name).id for name in go2_model.FOOT_GEOMS]
+    trunk = model.body(go2_model.TRUNK).id
+    for _ in range(5):
+        q = DEFAULT_POSE.reshape(4, 3) + rng.uniform(-0.4, 0.4, (4, 3))
+        data.qpos[model.jnt_qposadr[joints]] = q.ravel()
+        mujoco.mj_forward(model, data)
+        rotation = data.xmat[trunk].reshape(3, 3)
+        measured = np.array([rotation.T @ (data.geom_xpos[f] - data.xpos[trunk]) for f in feet])
+        assert geometry.forward(q) == pytest.approx(measured, abs=1e-9)
+        assert geometry.inverse(measured) == pytest.approx(q, abs=1e-7)
+        # The Jacobian is that of the forward map.
+        step = np.zeros((4, 3))
+        step[:, 1] = 1e-5
+        moved = (geometry.forward(q + step) - geometry.forward(q - step)) / 2e-5
+        assert geometry.jacobian(q)[..., 1] == pytest.approx(moved, abs=1e-6)
+
+
+def test_trot_is_go2_trots_stock_controller():
+    from reprdice.envs.go2.trot import TrotController
+    from reprdice.experts import load_policy
+
+    assert isinstance(load_policy("go2-trot", "stock"), TrotController)
+    assert isinstance(load_policy("go2-trot", "expert"), TrotController)
+    if HAS_PACKAGE:
+        from reprdice.envs.go2.stock import NoisyStockController, StockController
+        assert type(load_policy("go2-walk", "stock")) is StockController
+        assert isinstance(load_policy("go2-trot", "medium"), NoisyStockController)
+
+
+@pytest.mark.parametrize("dynamics", ["sim", "real"])
+def test_trot_steps_in_place_with_diagonal_pairs(dynamics):
+    from reprdice.envs.go2.trot import TrotController
+
+    controller = TrotController()
+    env = envs.make("go2-trot", dynamics=dynamics)
+    obs, _ = env.reset(seed=5)
+    contacts, velocities, ticks = [], [], []
+    for _ in range(200):  # 4 s
+        ticks.append(int(controller.decode_phase(obs[None, 33:45], obs[None, 3:6])[0]))
+        obs, _, terminated, _, info = env.step(controller.act(obs[None])[0])
+        assert not terminated
+        contacts.append(info["foot_contact"])
+        velocities.append(info["body_velocity"])
+    # The phase read back from the previous action advances one tick per step.
+    assert ticks[0] == -1 and ticks[1] == 0
+    cycle = controller.gait.ticks_per_cycle
+    assert all((b - a) % cycle == 1 for a, b in zip(ticks[1:], ticks[2:]))
+    air = ~np.array(contacts[50:])
+    assert air.mean() > 0.20
+    # Diagonal feet (FR+RL, FL+RR) leave and land together; the two pairs alternate.
+    for front, rear in ((0, 3), (1, 2)):
+        assert np.corrcoef(air[:, front], air[:, rear])[0, 1] > 0.7
+    pair_a, pair_b = air[:, [0, 3]].sum(1), air[:, [1, 2]].sum(1)
+    assert np.corrcoef(pair_a, pair_b)[0, 1] < -0.3
+    assert (air[:, [0, 3]].any(1) & air[:, [1, 2]].any(1)).mean() < 0.05  # no flight
+    assert np.sqrt(np.mean(np.sum(np.array(velocities[50:])[:, :2] ** 2, axis=1))) < 0.1
+    assert info["base_height"] > 0.25
+
+
+def test_trot_is_deterministic_and_stateless_across_a_batch():
+    from reprdice.envs.go2.trot import TrotController
+
+    def actions(seed: int, controller: TrotController) -> np.ndarray:
+        env = envs.make("go2-trot", dynamics="real")
+        obs, _ = env.reset(seed=seed)
+        trace = []
+        for _ in range(30):
+            action = controller.act(obs[None])[0]
+            trace.append(action)
+            obs, *_ = env.step(action)
+        return np.stack(trace)
+
+    controller = TrotController()
+    first = actions(3, controller)
+    assert np.array_equal(first, actions(3, TrotController()))
+    assert not np.array_equal(first, actions(4, controller))
+    # One call on a batch is the same as one call per environment.
+    batch = np.stack([envs.make("go2-trot").reset(seed=s)[0] for s in range(3)])
+    env = envs.make("go2-trot")
+    obs, _ = env.reset(seed=9)
+    for _ in range(17):
+        obs, *_ = env.step(controller.act(obs[None])[0])
+    batch = np.concatenate([batch, obs[None]])
+    together = controller.act(batch)
+    assert together.dtype == np.float32 and together.shape == (4, 12)
+    assert np.array_equal(together, np.concatenate([controller.act(row[None]) for row in batch]))
+
+
+def test_trot_datasets_are_fingerprinted_by_the_trot_controller():
+    """A cached go2-trot expert dataset from another controller must not be reused."""
+    from reprdice.envs.go2 import trot
+    from reprdice.experts import weights_path
+    from reprdice.experts.collect import policy_fingerprint
+
+    assert weights_path("go2-trot", "expert").samefile(trot.__file__)
+    if HAS_PACKAGE:
+        assert policy_fingerprint("go2-trot", "expert") != policy_fingerprint("go2-walk", "expert")
+        assert policy_fingerprint("go2-trot", "medium") == policy_fingerprint("go2-walk", "medium")

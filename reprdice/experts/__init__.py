@@ -8,8 +8,10 @@ weights came from. ``python -m reprdice.experts.build`` regenerates both from a 
 training directory.
 
 The Go2 tasks ship no weights of their own: their expert is the stock controller
-(:mod:`reprdice.envs.go2.stock`, also reachable as the policy name ``stock``), their medium
-policy the same controller perturbed, and their "weights" file its ONNX network.
+(:func:`reprdice.envs.go2.stock.stock_controller`, also reachable as the policy name
+``stock``: the ONNX policy, or for ``go2-trot`` the model-based trot of
+:mod:`reprdice.envs.go2.trot`), their medium policy the ONNX policy perturbed, and their
+"weights" file its ONNX network.
 """
 
 from __future__ import annotations
@@ -43,7 +45,14 @@ def _is_go2(task: str) -> bool:
 
 
 def weights_path(task: str, quality: str) -> Path:
+    """The file a policy's behaviour comes from (datasets record its sha256, so a cached
+    dataset is regenerated when it changes)."""
     if _is_go2(task):
+        from reprdice.envs.go2.stock import TROT_TASKS
+        if task in TROT_TASKS and quality in ("expert", "stock"):
+            # A model-based controller: its source file is its weights.
+            from reprdice.envs.go2 import trot
+            return Path(trot.__file__)
         from reprdice.envs.go2.model import PACKAGE_POLICY, package_file
         return package_file(PACKAGE_POLICY) or Path(f"<{PACKAGE_POLICY} not installed>")
     return WEIGHTS_DIR / f"{task}_{quality}.pt"
@@ -63,8 +72,8 @@ def load_policy(task: str, quality: str, device: str = "cpu") -> Policy:
     if quality == "random":
         return RandomPolicy(spec.act_dim)
     if spec.family == "go2":
-        from reprdice.envs.go2.stock import NoisyStockController, StockController
-        return NoisyStockController() if quality == "medium" else StockController()
+        from reprdice.envs.go2.stock import NoisyStockController, stock_controller
+        return NoisyStockController() if quality == "medium" else stock_controller(task)
     path = weights_path(task, quality)
     if not path.exists():
         raise FileNotFoundError(f"no shipped {quality} policy for task {task!r} ({path})")

@@ -20,6 +20,12 @@ walks the same either way (tested).
 :class:`NoisyStockController` is the non-expert data source of the nominal simulator:
 the same controller with Gaussian action noise and occasional uniform random actions,
 used with the environment's random commands.
+
+At a zero command the ONNX policy stands still, so ``go2-trot``'s stock controller is the
+model-based trot of :mod:`reprdice.envs.go2.trot` instead; :func:`stock_controller` picks
+the right one per task. The non-expert data of every Go2 task, ``go2-trot`` included, stays
+the perturbed ONNX policy under random commands: it is data of a robot learning to track
+commands, which the trot's own perturbations would not add to.
 """
 
 from __future__ import annotations
@@ -32,6 +38,9 @@ import torch
 
 from reprdice.envs.go2.env import ACT_DIM, ACTION_RANGE
 from reprdice.envs.go2.model import PACKAGE, PACKAGE_POLICY, package_file
+
+TROT_TASKS = ("go2-trot",)
+"""Tasks whose stock controller is the model-based trot rather than the ONNX policy."""
 
 POLICY_ACTION_SCALE = np.array([0.125, 0.25, 0.25] * 4)
 """Joint-target offset (rad) per unit of the policy's raw output."""
@@ -116,3 +125,13 @@ class NoisyStockController(StockController):
         noisy = actions + self.noise_std * noise
         noisy[replace < self.random_action_prob] = uniform[replace < self.random_action_prob]
         return np.clip(noisy, -1.0, 1.0).astype(np.float32)
+
+
+def stock_controller(task: str, path: str | Path | None = None):
+    """The stock controller (the expert) of Go2 task ``task``: the trot-in-place
+    controller for ``go2-trot``, the ONNX policy (``path``, default the shipped one) for
+    the others."""
+    if task in TROT_TASKS:
+        from reprdice.envs.go2.trot import TrotController
+        return TrotController()
+    return StockController(path)
