@@ -239,8 +239,8 @@ def bar_chart_svg(metric: str, results: dict[str, dict[str, list[dict[str, float
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from reprdice.algos import ALGORITHMS
-    from reprdice.envs.go2.playback import record_rollout
-    from reprdice.envs.go2.stock import StockController
+    from reprdice.envs.go2.stock import stock_controller
+    from reprdice.rollouts import record_rollout
 
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -253,7 +253,6 @@ def main(argv: list[str] | None = None) -> int:
         methods.append(method)
     results: dict[str, dict[str, list[dict[str, float]]]] = {m: {} for m in methods}
     timings: dict[str, float] = {}
-    stock = StockController()
     for task in args.tasks:
         t0 = time.perf_counter()
         data = ensure_data(task, args)
@@ -263,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
             for seed in args.seeds:
                 t0 = time.perf_counter()
                 if method == "stock":
-                    policy = stock
+                    policy = stock_controller(task)
                 else:
                     policy, wall = train_policy(method, task, seed, data, args)
                     timings[f"train/{method}/{task}/seed{seed}"] = wall
