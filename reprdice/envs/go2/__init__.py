@@ -5,7 +5,9 @@ task registry; each takes ``dynamics="sim"`` (the nominal simulator, default) or
 ``dynamics="real"`` (the shifted "real robot", see :mod:`reprdice.envs.go2.dynamics`), and
 ``model_path=`` for a Go2 MJCF of the user's own. The model is described in
 :mod:`reprdice.envs.go2.model`, the environment in :mod:`reprdice.envs.go2.env`, the stock
-controller in :mod:`reprdice.envs.go2.stock`.
+controllers (the experts) in :mod:`reprdice.envs.go2.stock`: an ONNX locomotion policy for
+walking and turning, and for ``go2-trot`` a model-based diagonal trot in place
+(:mod:`reprdice.envs.go2.trot`), since the ONNX policy stands still at a zero command.
 """
 
 from __future__ import annotations

@@ -17,8 +17,10 @@ the stock controller reads as it is::
     [21:33] joint velocities x 0.05
     [33:45] the previous action, in [-1, 1]
 
-The controller has no gait clock, so there is none. On the "real" dynamics the sensed
-parts carry noise.
+There is no gait clock: the ONNX policy has none, and the trot-in-place controller of
+``go2-trot`` (:mod:`reprdice.envs.go2.trot`) keeps its gait phase in the previous action
+[33:45], so a memoryless imitator sees all the expert's memory. On the "real" dynamics the
+sensed parts carry noise (the previous action is exact).
 
 **The command loop** plays the operator with a joystick, the way the Go2's sport mode
 wraps its locomotion policy: the command eases toward the task's target (at most 0.01 m/s
