@@ -286,11 +286,12 @@ class TrotController:
         gravity direction, undoes the tilt the targets were levelled with (to second
         order: the trunk turns little in a tick, and a diagonal pair's mean height and
         spread are first-order blind to tilt anyway)."""
-        targets = DEFAULT_POSE + np.asarray(previous_actions, np.float64) * ACTION_RANGE
+        previous_actions = np.atleast_2d(np.asarray(previous_actions, np.float64))
+        targets = DEFAULT_POSE + previous_actions * ACTION_RANGE
         feet = self.geometry.forward(targets.reshape(-1, 4, 3))
         if gravity is not None:
-            trunk_to_level = np.swapaxes(_tilt_matrices(np.asarray(gravity, np.float64))[2],
-                                         -1, -2)
+            tilt = _tilt_matrices(np.atleast_2d(np.asarray(gravity, np.float64)))[2]
+            trunk_to_level = np.swapaxes(tilt, -1, -2)
             feet = np.einsum("bij,bkj->bki", trunk_to_level, feet)
         height = feet[..., 2] - self.stance_feet[:, 2]
         # Every (pair, tick) is a candidate: the swinging pair's mean lift and its spread
