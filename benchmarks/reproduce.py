@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import sys
@@ -130,13 +131,29 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
     return list(dict.fromkeys(done_pretrain)) + done_train
 
 
+def run_config(job: Job, budget: Budget) -> "RunConfig":
+    """The ``reprdice train`` run of a train job under ``budget``."""
+    from reprdice.training import RunConfig
+
+    aux = (job.medium,) if job.medium else ()
+    return RunConfig(algo=job.algo, task=job.task, out=job.out,
+                     expert_episodes=expert_episodes(job.task), steps=budget.steps,
+                     seed=job.seed, expert_dataset=job.expert_dataset, aux_datasets=aux,
+                     representation=job.representation, eval_every=budget.eval_every,
+                     eval_episodes=budget.eval_episodes,
+                     # Logs must divide checkpoints, which fall on evaluations.
+                     log_every=math.gcd(1000, budget.eval_every),
+                     checkpoint_every=budget.eval_every,
+                     algo_config=dict(budget.algo_overrides.get(job.algo, {})))
+
+
 def execute(job: Job, budget_name: str) -> str:
     """Run one job in this process (a worker of the pool), on one torch thread."""
     import torch
 
     from reprdice.algos.base import config_from_dict, load_imitation_data
     from reprdice.algos.representation import RepresentationConfig, pretrain
-    from reprdice.training import JsonlSink, RunConfig, train
+    from reprdice.training import JsonlSink, train
 
     torch.set_num_threads(1)
     budget = BUDGETS[budget_name]
@@ -151,14 +168,7 @@ def execute(job: Job, budget_name: str) -> str:
         finally:
             sink.close()
     else:
-        run = RunConfig(algo=job.algo, task=job.task, out=job.out,
-                        expert_episodes=expert_episodes(job.task), steps=budget.steps,
-                        seed=job.seed, expert_dataset=job.expert_dataset, aux_datasets=aux,
-                        representation=job.representation, eval_every=budget.eval_every,
-                        eval_episodes=budget.eval_episodes,
-                        log_every=min(1000, budget.eval_every),
-                        checkpoint_every=budget.eval_every,
-                        algo_config=dict(budget.algo_overrides.get(job.algo, {})))
+        run = run_config(job, budget)
         train(run)
     return f"{job.kind} {job.algo or ''} {job.task} seed {job.seed}: {time.perf_counter() - started:.0f} s"
 

@@ -23,6 +23,30 @@ def _run(*args: str) -> str:
     return result.stdout
 
 
+def _load_benchmark(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_reproduction_budget_gives_valid_runs_of_every_algorithm(tmp_path):
+    # A budget whose evaluation interval the log interval does not divide once crashed a
+    # grid only after an hour of pre-training; the run configs are checked here instead.
+    reproduce = _load_benchmark("reproduce")
+    for name, budget in reproduce.BUDGETS.items():
+        for experiment, algo, uses_medium, setting in reproduce.GRID:
+            job = reproduce.Job("train", "hopper", 0, str(tmp_path / name / algo), algo,
+                                "medium.npz" if uses_medium else None,
+                                "repr" if setting else None)
+            config = reproduce.run_config(job, budget)
+            config.validate()
+            assert config.steps == budget.steps and config.checkpoint_every % config.log_every == 0
+
+
 @pytest.mark.slow
 def test_reproduce_tiny_grid_runs_then_resumes(tmp_path):
     expert, medium = tmp_path / "expert.npz", tmp_path / "medium.npz"
