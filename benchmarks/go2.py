@@ -73,6 +73,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="non-expert episodes per task on 'sim' (default 180: about 3400 s)")
     parser.add_argument("--representation", default=None,
                         help="a pre-trained representation directory for ReprValueDICE")
+    parser.add_argument("--repr-negatives", choices=("all", "expert"), default="all",
+                        help="negatives of ReprValueDICE's inline pre-training (default all: "
+                             "with expert negatives the simulator data's positive pairs grew "
+                             "without bound here, phi^T mu 3.5e8 after 3k updates)")
     parser.add_argument("--max-episode-steps", type=int, default=None,
                         help="shorten episodes (data and evaluation), for quick checks")
     parser.add_argument("--out", type=Path, default=None,
@@ -146,7 +150,8 @@ def train_policy(method: str, task: str, seed: int, data: tuple[Path, Path],
             # The benchmark evaluates on its own episodes; the run's own final check is short.
             eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
             checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),
-            env_options=_options(REAL, args))
+            env_options=_options(REAL, args),
+            algo_config={"repr_negatives": args.repr_negatives} if method == "reprdice" else {})
         train(config, progress=True)
     wall = json.loads(summary_path.read_text())["wall_time_s"]
     return ActorPolicy.load(out / "policy.pt"), float(wall)

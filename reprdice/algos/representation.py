@@ -75,7 +75,12 @@ class RepresentationConfig:
     log_floor: float = 1e-6
     """Floor of the mean over negatives before its log (guards log 0 only)."""
     negatives: str = "expert"
-    """Noise distribution p_n of the negatives: expert states or all states."""
+    """Noise distribution p_n of the negatives: expert states (the paper's) or all states.
+
+    phi^T mu estimates P(s'|s,a) / p_n(s'), which has no bound where auxiliary next states
+    lie off the expert states' support. Measured on go2-walk (17 expert episodes on the
+    "real" dynamics, 180 simulator episodes, k = 1024): with expert negatives the positive
+    pairs' phi^T mu reached 3.5e8 after 3k updates; with all states, 38."""
     in_batch_negatives: bool = True
     """Use the batch's own next states as negatives where they are draws from p_n."""
     steps: int = 50_000
