@@ -237,3 +237,37 @@ def test_feature_table_projection_is_the_same_gathered_or_whole():
     for a, b in zip(tables.project(index, omega, theta), whole):
         torch.testing.assert_close(a, b)
     torch.testing.assert_close(whole[1], tables.mu[index] @ theta)
+
+
+def test_written_out_feature_gradient_equals_autograd():
+    # grad_x softplus(z(x))^T w for the positive-feature heads, and its derivative in w.
+    torch.manual_seed(0)
+    from reprdice.algos.dice import relu_mlp_input_gradient
+    from reprdice.nets import PositiveFeatures
+    features = PositiveFeatures(5, (16, 16), 32)
+    points = torch.randn(7, 5, requires_grad=True)
+    weights = torch.randn(32, requires_grad=True)
+    (reference,) = torch.autograd.grad((features.unscaled(points) @ weights).sum(), points,
+                                       create_graph=True)
+    fast = relu_mlp_input_gradient(features.body, points.detach(),
+                                   lambda z: torch.sigmoid(z) * weights)
+    torch.testing.assert_close(fast, reference)
+    (grad_fast,) = torch.autograd.grad(fast.norm(dim=-1).sum(), weights)
+    (grad_reference,) = torch.autograd.grad(reference.norm(dim=-1).sum(), weights)
+    torch.testing.assert_close(grad_fast, grad_reference)
+
+
+def test_feature_penalty_grows_with_omega_and_vanishes_with_it():
+    # With omega = 0 the penalised function is f_xi alone, so both settings agree; once
+    # omega is large, phi^T omega dominates the penalised gradient.
+    plain, penalised = _repr_learner(), _repr_learner(penalize_features=True)
+    first_plain, first_penalised = run(plain, 1)[-1], run(penalised, 1)[-1]
+    assert first_plain["reprvaluedice/gradient_penalty"] == pytest.approx(
+        first_penalised["reprvaluedice/gradient_penalty"], rel=1e-5)
+    omega = penalised.omega
+    with torch.no_grad():
+        omega.normal_(0.0, 50.0)
+        plain.omega.copy_(omega)
+    later_plain, later_penalised = run(plain, 1)[-1], run(penalised, 1)[-1]
+    assert later_penalised["reprvaluedice/gradient_penalty"] > \
+        later_plain["reprvaluedice/gradient_penalty"] + 1e-3

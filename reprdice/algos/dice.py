@@ -82,12 +82,18 @@ def interpolate(first: torch.Tensor, second: torch.Tensor,
     return u * first + (1.0 - u) * second
 
 
-def relu_mlp_input_gradient(net: nn.Sequential, inputs: torch.Tensor) -> torch.Tensor:
-    """grad_x net(x) of a scalar ReLU MLP (Linear, ReLU, ..., Linear(., 1)), written out.
+def relu_mlp_input_gradient(net: nn.Sequential, inputs: torch.Tensor,
+                            head_gradient: Callable[[torch.Tensor], torch.Tensor] | None = None
+                            ) -> torch.Tensor:
+    """grad_x of a ReLU MLP (Linear, ReLU, ..., Linear) composed with a scalar head, written out.
 
-    The chain W_1^T diag(m_1) ... W_L^T diag(m_L) w with the ReLU masks m held constant is
-    what double backward computes (ReLU's second derivative is zero almost everywhere), as
-    an ordinary differentiable graph: fewer autograd nodes than a backward of a backward.
+    Without ``head_gradient`` the net's own (single) output is the scalar. Otherwise the
+    scalar is h(net(x)) and ``head_gradient(net(x))`` returns dh/d(net(x)), row by row (e.g.
+    sigmoid(z) * w for h(z) = softplus(z)^T w).
+
+    The chain W_1^T diag(m_1) ... W_L^T g with the ReLU masks m held constant is what double
+    backward computes (ReLU's second derivative is zero almost everywhere), as an ordinary
+    differentiable graph: fewer autograd nodes than a backward of a backward.
     """
     layers = list(net)
     masks, hidden = [], inputs
@@ -95,7 +101,10 @@ def relu_mlp_input_gradient(net: nn.Sequential, inputs: torch.Tensor) -> torch.T
         pre = linear(hidden)
         masks.append((pre > 0).to(pre.dtype))  # a float mask multiplies ~5x faster than a bool
         hidden = pre.clamp_min(0)
-    gradient = layers[-1].weight.expand(len(inputs), -1)
+    if head_gradient is None:
+        gradient = layers[-1].weight.expand(len(inputs), -1)
+    else:
+        gradient = head_gradient(layers[-1](hidden)) @ layers[-1].weight
     for linear, mask in zip(reversed(layers[:-1:2]), reversed(masks)):
         gradient = (gradient * mask) @ linear.weight
     return gradient
@@ -110,24 +119,35 @@ def _is_scalar_relu_mlp(function: Callable) -> bool:
             and layers[-1].out_features == 1)
 
 
-def gradient_penalty(function: Callable[[torch.Tensor], torch.Tensor], points: torch.Tensor,
-                     target_norm: float | None = 1.0) -> torch.Tensor:
-    """mean (||grad_x f(x)|| - 1)^2 at ``points`` (WGAN-GP, as ValueDICE), differentiable in
-    f's parameters; ``target_norm=None`` gives mean ||grad_x f(x)||^2 (DemoDICE's nu).
+def input_gradient(function: Callable[[torch.Tensor], torch.Tensor],
+                   points: torch.Tensor) -> torch.Tensor:
+    """grad_x f(x) at ``points`` (detached), differentiable in f's parameters.
 
-    For a scalar ReLU MLP the input gradient is written out
-    (:func:`relu_mlp_input_gradient`); anything else goes through double backward.
+    For a scalar ReLU MLP it is written out (:func:`relu_mlp_input_gradient`); anything else
+    goes through double backward.
     """
     points = points.detach()
     if _is_scalar_relu_mlp(function):
-        gradient = relu_mlp_input_gradient(function, points)
-    else:
-        points.requires_grad_(True)
-        outputs = function(points)
-        (gradient,) = torch.autograd.grad(outputs.sum(), points, create_graph=True)
+        return relu_mlp_input_gradient(function, points)
+    points.requires_grad_(True)
+    outputs = function(points)
+    (gradient,) = torch.autograd.grad(outputs.sum(), points, create_graph=True)
+    return gradient
+
+
+def gradient_norm_penalty(gradient: torch.Tensor, target_norm: float | None = 1.0) -> torch.Tensor:
+    """mean (||g|| - target)^2 over rows of input gradients g, or mean ||g||^2 when
+    ``target_norm`` is None."""
     if target_norm is None:
         return (gradient + GRAD_EPS).pow(2).sum(-1).mean()
     return ((gradient + GRAD_EPS).norm(dim=-1) - target_norm).pow(2).mean()
+
+
+def gradient_penalty(function: Callable[[torch.Tensor], torch.Tensor], points: torch.Tensor,
+                     target_norm: float | None = 1.0) -> torch.Tensor:
+    """mean (||grad_x f(x)|| - 1)^2 at ``points`` (WGAN-GP, as ValueDICE), differentiable in
+    f's parameters; ``target_norm=None`` gives mean ||grad_x f(x)||^2 (DemoDICE's nu)."""
+    return gradient_norm_penalty(input_gradient(function, points), target_norm)
 
 
 def minmax_step(objective: torch.Tensor, dual_penalty: torch.Tensor,

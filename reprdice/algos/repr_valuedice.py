@@ -47,8 +47,9 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_penalty,
-                                 interpolate, minmax_step)
+from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_norm_penalty,
+                                 input_gradient, interpolate, minmax_step,
+                                 relu_mlp_input_gradient)
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -73,7 +74,10 @@ class ReprValueDICEConfig:
     actor_lr: float = 1e-5
     """Adam learning rate of the actor."""
     gradient_penalty: float = 10.0
-    """Weight of the gradient penalty on f_xi."""
+    """Weight of the gradient penalty."""
+    penalize_features: bool = False
+    """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q), not
+    on f_xi alone."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
     batch_size: int = 256
@@ -245,7 +249,13 @@ class ReprValueDICE:
             f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)
             phi_policy = phi_head.unscaled(policy_pairs)
             points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
-            penalty = gradient_penalty(self.f, points).float()
+            gradient = input_gradient(self.f, points)
+            if c.penalize_features:
+                # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
+                omega_scaled = self.omega * phi_head.scale
+                gradient = gradient + relu_mlp_input_gradient(
+                    phi_head.body, points.detach(), lambda z: torch.sigmoid(z) * omega_scaled)
+            penalty = gradient_norm_penalty(gradient.float())
             orthogonal = orthogonal_regularization(self.actor).float()
         # phi at the policy's pairs is only ever multiplied by omega: fold phi's 1/sqrt(k)
         # into omega and split the (2B,) product, not the (2B, k) features.
