@@ -32,7 +32,7 @@ def render_video(rollout: Rollout, path: Path, width: int, height: int, fps: int
 
     from reprdice import envs
 
-    env = envs.make(rollout.task)
+    env = envs.make(rollout.task, **replay_env_options(rollout))
     model = env.unwrapped.model
     data = mujoco.MjData(model)
     stride = max(1, round(1.0 / (rollout.dt * fps)))
@@ -60,6 +60,22 @@ def render_video(rollout: Rollout, path: Path, width: int, height: int, fps: int
         env.close()
     return {"path": str(path), "frames": frames, "fps": real_fps, "width": width,
             "height": height}
+
+
+def replay_env_options(rollout: Rollout) -> dict[str, Any]:
+    """The environment options that rebuild the model a rollout was recorded on: a Go2
+    rollout names its dynamics variant and, for a user's own MJCF, the file it came from;
+    other tasks record none and replay on the task's model."""
+    extras = rollout.extras
+    options: dict[str, Any] = {}
+    if "dynamics" in extras:
+        options["dynamics"] = str(np.asarray(extras["dynamics"]))
+    source = str(np.asarray(extras.get("model_source", "")))
+    if source == "user":  # the user's own MJCF: the same file
+        options["model_path"] = str(np.asarray(extras["model_path"]))
+    elif source in ("package", "primitive"):
+        options["model_source"] = source
+    return options
 
 
 # Camera distance per task (metres); the model's own extent includes the floor plane.

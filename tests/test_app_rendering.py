@@ -50,3 +50,29 @@ def test_evaluate_job_writes_video_rollout_and_projection(client, tiny_expert_da
         assert 2 in sources and 0 in sources  # policy states and the run's expert states
         assert (projection["frame"][projection["source"] == 2] >= 0).all()
     assert job["result"]["videos"][0]["frames"] >= 1
+
+
+def test_go2_rollout_renders_on_the_model_it_was_recorded_on(tmp_path):
+    # A user's own MJCF (here the primitive Go2 written to a file) and the "real" dynamics
+    # travel with the rollout, so the video shows that robot and not the packaged one.
+    from app.rendering import render_video, replay_env_options
+    from reprdice import envs
+    from reprdice.envs.go2 import model as go2_model
+    from reprdice.policies import RandomPolicy
+    from reprdice.rollouts import record_rollout
+
+    path = tmp_path / "my_go2.xml"
+    path.write_text(go2_model.primitive_go2_xml())
+    rollout = record_rollout(RandomPolicy(12), "go2-walk", seed=0, max_steps=5,
+                             env_options={"model_path": str(path), "dynamics": "real"})
+    options = replay_env_options(rollout)
+    assert options == {"dynamics": "real", "model_path": str(path.resolve())}
+    replayed, packaged = envs.make("go2-walk", **options), envs.make("go2-walk")
+    assert replayed.unwrapped.model_xml == rollout.extras["model_xml"]
+    assert packaged.unwrapped.model_xml != rollout.extras["model_xml"]
+    replayed.close(), packaged.close()
+    written = render_video(rollout, tmp_path / "go2.mp4", width=64, height=48, fps=25)
+    assert written["frames"] >= 1 and (tmp_path / "go2.mp4").stat().st_size > 0
+
+    hopper = record_rollout(RandomPolicy(3), "hopper", seed=0, max_steps=3)
+    assert replay_env_options(hopper) == {}
