@@ -11,7 +11,9 @@ gradient penalty's input gradient) is intercepted and its 2mnk added up.
 
 Rows: the default configs; "pretrain (aux: ...)" is pre-training once auxiliary data is there
 (expert negatives then need a pass of their own); "(s0 = next states)" rows use
-``initial_states="next_states"`` (initial states from the batch's next states, reusing a').
+``initial_states="next_states"`` (initial states from the batch's next states, reusing a');
+the "reprdice (GP on ...)" row flips ``penalize_features`` (the default row penalises
+what the config's default says).
 Under load, 2 threads collapse (each OpenMP barrier waits for a descheduled thread); the
 2-thread rows only mean something on idle cores.
 
@@ -97,6 +99,13 @@ def matmul_gflops(size: int = 1024, repeats: int = 10) -> float:
     return statistics.median(rates)
 
 
+DEFAULT_PENALIZE = ReprValueDICEConfig().penalize_features
+# The ReprValueDICE variant that is not the default: with or without phi^T omega in the
+# gradient penalty.
+FEATURE_PENALTY_ROW = ("reprdice (GP on f only)" if DEFAULT_PENALIZE
+                       else "reprdice (GP on f + phi^T omega)")
+
+
 def synthetic_data(steps: int = 1000, obs_dim: int = 11, act_dim: int = 3) -> ImitationData:
     rng = np.random.default_rng(0)
     episode = {"observations": rng.normal(size=(steps + 1, obs_dim)),
@@ -116,7 +125,7 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
         source = data if not auxiliary else ImitationData("synthetic", data.expert, data.expert)
         return make_learner(source, config, 0, device)
 
-    def reprdice(initial_states: str = "states"):
+    def reprdice(**overrides):
         nets = DynamicsRepresentation(data.obs_dim + 1, data.act_dim, k, hidden)
         for p in nets.parameters():
             p.requires_grad_(False)
@@ -124,7 +133,7 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
                                     absorbing=True)
         representation = Representation(nets, normalizer, RepresentationConfig(feature_dim=k))
         config = ReprValueDICEConfig(actor_hidden=hidden, f_hidden=hidden, batch_size=batch,
-                                     precision=precision, initial_states=initial_states)
+                                     precision=precision, **overrides)
         return ReprValueDICE(config, data, representation, 0, device, "synthetic")
 
     def valuedice(initial_states: str = "states"):
@@ -135,7 +144,8 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
     return {"pretrain": pretrain_learner,
             "pretrain (aux: separate negatives)": lambda: pretrain_learner(auxiliary=True),
             "reprdice": reprdice,
-            "reprdice (s0 = next states)": lambda: reprdice("next_states"),
+            "reprdice (s0 = next states)": lambda: reprdice(initial_states="next_states"),
+            FEATURE_PENALTY_ROW: lambda: reprdice(penalize_features=not DEFAULT_PENALIZE),
             "valuedice": valuedice,
             "valuedice (s0 = next states)": lambda: valuedice("next_states")}
 

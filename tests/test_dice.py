@@ -260,7 +260,8 @@ def test_written_out_feature_gradient_equals_autograd():
 def test_feature_penalty_grows_with_omega_and_vanishes_with_it():
     # With omega = 0 the penalised function is f_xi alone, so both settings agree; once
     # omega is large, phi^T omega dominates the penalised gradient.
-    plain, penalised = _repr_learner(), _repr_learner(penalize_features=True)
+    plain = _repr_learner(penalize_features=False)
+    penalised = _repr_learner(penalize_features=True)
     first_plain, first_penalised = run(plain, 1)[-1], run(penalised, 1)[-1]
     assert first_plain["reprvaluedice/gradient_penalty"] == pytest.approx(
         first_penalised["reprvaluedice/gradient_penalty"], rel=1e-5)

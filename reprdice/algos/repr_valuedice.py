@@ -20,15 +20,22 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
   clamped, so no gradient is cut.
 - theta starts as a constant vector with mean_{s~D_E} mu(s)^T theta = gamma: the log argument
   estimates d^pi(s)/d^E(s), which is 1 when the policy is the expert (paper eq. 15).
-- The gradient penalty applies to f_xi, at interpolates of expert (s, a) and policy (s', a')
-  pairs (real versus generated, as in WGAN-GP). phi^T omega is linear in frozen features and is
-  not penalised; the authors' code evaluates phi at the interpolates under no_grad, where it
-  changes nothing, and that work is not done here.
+- The gradient penalty applies to the input gradient of f_xi + phi^T omega, at interpolates
+  of expert (s, a) and policy (s', a') pairs (real versus generated, as in WGAN-GP), the way
+  ValueDICE penalises its whole nu. The authors' code penalises f_xi alone (it evaluates phi
+  at the interpolates under no_grad, where it changes nothing); ``penalize_features=False``
+  does that, without the wasted pass. Measured on one expert trajectory (session-3 ablation,
+  benchmarks/results/2026-12-13/session3.md): with f_xi alone penalised, omega's norm grows
+  without bound (30 after 50k updates) and the policy collapses (HalfCheetah seed 0 from 87
+  to 0 after 30k updates, seed 1 never above 30; Walker2d never leaves 0); penalising the
+  sum keeps omega's norm near 3 and none of the three runs ended at 0. phi's part of the
+  input gradient is written out (:func:`reprdice.algos.dice.relu_mlp_input_gradient`).
 - Speed: phi(s, a), mu(s) and mu(s') of every expert row are computed once (they are frozen);
   per step only their projections on omega and theta are taken. Only phi at the policy's pairs
   (s', a'), (s0, a0) is new: one pass, whose gradient flows to the actions only, with phi's
-  1/sqrt(k) folded into omega. f_xi sees its 3B rows in one pass, the actor its 2B rows in
-  one pass; no value leaves the device during an update.
+  1/sqrt(k) folded into omega. The feature penalty adds one pass of phi at the B interpolates
+  (0.78x the updates/s of f_xi alone, benchmarks/speed.py). f_xi sees its 3B rows in one pass,
+  the actor its 2B rows in one pass; no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
   restores it from its checkpoint instead of training it again.
@@ -75,9 +82,9 @@ class ReprValueDICEConfig:
     """Adam learning rate of the actor."""
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty."""
-    penalize_features: bool = False
-    """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q), not
-    on f_xi alone."""
+    penalize_features: bool = True
+    """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
+    penalises f_xi alone, as the authors' code does."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
     batch_size: int = 256
