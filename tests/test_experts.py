@@ -86,3 +86,47 @@ def test_export_matches_a_real_stable_baselines3_actor(tmp_path):
     obs = np.stack([env.reset(seed=s)[0] for s in range(4)]).astype(np.float32)
     expected, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-6)
+
+
+def _sb3_actor_state(seed: int, obs_dim: int = 11, act_dim: int = 3, hidden: int = 8) -> dict:
+    generator = torch.Generator().manual_seed(seed)
+    shapes = {"latent_pi.0": (hidden, obs_dim), "latent_pi.2": (hidden, hidden),
+              "mu": (act_dim, hidden), "log_std": (act_dim, hidden)}
+    state = {}
+    for name, shape in shapes.items():
+        state[f"{name}.weight"] = torch.randn(shape, generator=generator)
+        state[f"{name}.bias"] = torch.randn(shape[0], generator=generator)
+    return state
+
+
+def test_build_rescores_candidates_and_ships_the_best(tmp_path, monkeypatch):
+    # Three snapshots whose training evaluations rank them 3000 > 2000 > 1000: with
+    # candidates=3 the expert is whichever scores best under the protocol, whatever the
+    # training evaluation said, and the entry says how it was chosen.
+    import json
+
+    from reprdice.evaluate import evaluate
+    from reprdice.experts import build
+
+    snapshots = tmp_path / "hopper" / "snapshots"
+    snapshots.mkdir(parents=True)
+    history = []
+    # Seed 2's random actor scores best (tens, against a few), so here the protocol's pick
+    # (step 1000) is the training evaluation's worst.
+    for seed, step in zip((2, 0, 1), (1000, 2000, 3000)):
+        torch.save(_sb3_actor_state(seed), snapshots / f"actor_{step:07d}.pt")
+        history.append({"step": step, "return_mean": float(step), "return_std": 0.0})
+    (tmp_path / "hopper" / "history.json").write_text(json.dumps(history))
+    written = {}
+    monkeypatch.setattr(build, "weights_path",
+                        lambda task, quality: written.setdefault(quality, tmp_path / f"{quality}.pt"))
+    protocol = {step: evaluate(build.policy_from_snapshot(snapshots / f"actor_{step:07d}.pt"),
+                               "hopper").return_mean for step in (1000, 2000, 3000)}
+    entry = build.build_task("hopper", tmp_path, candidates=3)
+    best_step = max(protocol, key=protocol.get)
+    assert best_step == 1000
+    assert entry["expert"]["sac_step"] == best_step
+    assert entry["expert"]["mean"] == pytest.approx(protocol[best_step])
+    assert "3 snapshots" in entry["expert_selected_by"]
+    assert written["expert"].is_file() and written["medium"].is_file()
+    assert build.build_task("hopper", tmp_path)["expert"]["sac_step"] == 3000

@@ -1,6 +1,7 @@
 """Build the shipped expert and medium weights and the manifest from SAC training output.
 
-For each task: the expert is the snapshot with the best evaluated return during training;
+For each task: the expert is the snapshot with the best evaluated return during training
+(or, with ``--candidates N``, the best under the protocol of the N best-evaluated ones);
 the medium policy is the earlier snapshot whose return is closest to one third of the
 expert's (D4RL's "medium"). Both are converted from stable-baselines3's actor layout into
 :class:`reprdice.nets.TanhGaussianActor` (no SB3 needed to use them) and re-scored with the
@@ -59,19 +60,44 @@ def _score(result) -> dict[str, Any]:
     return {"mean": result.return_mean, "std": result.return_std, "episodes": result.episodes}
 
 
-def build_task(task: str, state_dir: Path) -> dict[str, Any]:
+def _snapshot(state_dir: Path, task: str, step: int) -> Path:
+    return state_dir / task / "snapshots" / f"actor_{step:07d}.pt"
+
+
+def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any]:
+    """The task's manifest entry; writes its expert and medium weights.
+
+    ``candidates`` > 1 re-scores that many snapshots with the best training evaluations
+    under the protocol and keeps the best of them as the expert: training evaluations
+    (10 episodes, noisy where episodes can fall) overrate the snapshot they pick. The
+    entry records how the expert was chosen.
+    """
     history = json.loads((state_dir / task / "history.json").read_text())
     if not history:
         raise SystemExit(f"{task}: no evaluated snapshots in {state_dir / task}")
-    best = max(history, key=lambda h: h["return_mean"])
+    ranked = sorted(history, key=lambda h: h["return_mean"], reverse=True)[:max(1, candidates)]
+    scored = {}
+    if len(ranked) > 1:
+        for record in ranked:
+            scored[record["step"]] = evaluate(policy_from_snapshot(
+                _snapshot(state_dir, task, record["step"])), task)
+            print(f"{task:12s} candidate step {record['step']:>8d}  return "
+                  f"{scored[record['step']].return_mean:8.1f}", flush=True)
+        best = max(ranked, key=lambda h: scored[h["step"]].return_mean)
+    else:
+        best = ranked[0]
     target = best["return_mean"] / 3.0
     earlier = [h for h in history if h["step"] < best["step"]] or history
     medium = min(earlier, key=lambda h: abs(h["return_mean"] - target))
-    entry: dict[str, Any] = {"sac_steps_trained": history[-1]["step"]}
+    entry: dict[str, Any] = {
+        "sac_steps_trained": history[-1]["step"],
+        "expert_selected_by": (f"best protocol return of the {len(ranked)} snapshots with the "
+                               "best training evaluations" if len(ranked) > 1
+                               else "best training evaluation")}
     for quality, record in (("expert", best), ("medium", medium)):
-        snapshot = state_dir / task / "snapshots" / f"actor_{record['step']:07d}.pt"
-        policy = policy_from_snapshot(snapshot)
-        result = evaluate(policy, task)
+        policy = policy_from_snapshot(_snapshot(state_dir, task, record["step"]))
+        result = scored.get(record["step"]) if quality == "expert" else None
+        result = result or evaluate(policy, task)
         policy.save(weights_path(task, quality),
                     extra={"task": task, "quality": quality, "sac_step": record["step"]})
         entry[quality] = {**_score(result), "sac_step": record["step"],
@@ -88,6 +114,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Export SAC snapshots into shipped weights and manifest.")
     parser.add_argument("--state-dir", type=Path, default=default_state_dir())
     parser.add_argument("--tasks", nargs="+", default=None)
+    parser.add_argument("--candidates", type=int, default=1,
+                        help="re-score this many best-evaluated snapshots with the protocol "
+                             "and ship the best (default 1: the best training evaluation)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     WEIGHTS_DIR.mkdir(parents=True, exist_ok=True)
@@ -95,7 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     tasks = args.tasks or [t for t in envs.names() if (args.state_dir / t / "history.json").exists()]
     for task in tasks:
         manifest[task] = {
-            **build_task(task, args.state_dir),
+            **build_task(task, args.state_dir, args.candidates),
             "source": "SAC, stable-baselines3 MlpPolicy (256x256), rl-zoo MuJoCo defaults, seed 0",
             "protocol": "20 episodes, reset seeds 1000000.., mean action (random: uniform)",
         }
