@@ -68,3 +68,28 @@ def test_speed_table_prints_every_algorithm():
                "--hidden", "32", "--batch", "32", "--precision", "float32")
     for name in ("pretrain", "reprdice", "valuedice"):
         assert f"\n{name} " in out
+
+
+def test_penalty_ablation_table_from_hand_written_curves(tmp_path, capsys):
+    # Two seeds of one variant, evaluations every 2500 updates up to 40k: the table's columns
+    # are the mean end score, the mean over evaluations from 10k, the mean of each seed's
+    # lowest of its last five, and the mean final omega norm. A run that stops short of
+    # --steps is left out.
+    import json
+
+    ablation = _load_benchmark("penalty_ablation")
+    steps = list(range(2500, 40_001, 2500))
+    for seed, offset in ((0, 0.0), (1, 10.0)):
+        run = tmp_path / "halfcheetah" / "f+phi" / f"seed{seed}"
+        run.mkdir(parents=True)
+        rows = [{"step": s, "reprvaluedice/omega_norm": 1.0 + seed} for s in steps]
+        rows += [{"step": s, "eval/normalized_score": s / 1000 + offset} for s in steps]
+        (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    short = tmp_path / "halfcheetah" / "f+phi" / "seed2"
+    short.mkdir()
+    (short / "metrics.jsonl").write_text(json.dumps({"step": 2500, "eval/normalized_score": 99.0}))
+    ablation.print_table(tmp_path, tmp_path / "no-grid", ["halfcheetah"], ["f+phi"], 40_000)
+    line = next(l for l in capsys.readouterr().out.splitlines() if "GP on f+phi" in l)
+    # ends 40 and 50; from 10k: mean of 10..40 step 2.5 = 25, +10 for seed 1; last five:
+    # lowest 30 and 40; omega 1 and 2.
+    assert line.split()[5:] == ["2", "45.0", "+-", "5.0", "30.0", "35.0", "1.50"], line
