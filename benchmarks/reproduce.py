@@ -173,11 +173,33 @@ def execute(job: Job, budget_name: str) -> str:
     return f"{job.kind} {job.algo or ''} {job.task} seed {job.seed}: {time.perf_counter() - started:.0f} s"
 
 
-def collect_results(root: Path) -> dict[tuple[str, str, str], list[dict[str, Any]]]:
-    """(experiment, task, algo) -> finished runs' summary and evaluation curve."""
+def stale_fields(run: Path) -> list[str]:
+    """The algorithm config fields whose value in the run's config.json is not what the
+    current code would use for the same overrides (a field the run predates counts too):
+    a finished run made before a default changed is not a result of the current code."""
+    from dataclasses import asdict
+
+    from reprdice.algos import make_config
+
+    saved = json.loads((run / "config.json").read_text())
+    current = json.loads(json.dumps(asdict(make_config(saved["run"]["algo"],
+                                                       saved["run"]["algo_config"]))))
+    return sorted(name for name, value in current.items()
+                  if saved["algo_config"].get(name, object()) != value)
+
+
+def collect_results(root: Path, stale: dict[str, list[str]] | None = None
+                    ) -> dict[tuple[str, str, str], list[dict[str, Any]]]:
+    """(experiment, task, algo) -> finished runs' summary and evaluation curve. Runs made
+    with another config than the current code's go into ``stale`` (run -> fields) instead."""
     results: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for summary_path in sorted(root.glob("experiment*/*/*/seed*/summary.json")):
         run = summary_path.parent
+        changed = stale_fields(run)
+        if changed:
+            if stale is not None:
+                stale[str(run)] = changed
+            continue
         experiment, task, algo = run.parts[-4][len("experiment"):], run.parts[-3], run.parts[-2]
         summary = json.loads(summary_path.read_text())
         curve = [(r["step"], r["eval/normalized_score"])
@@ -281,8 +303,14 @@ def main(argv: list[str] | None = None) -> int:
             for stage in (pretrains, [j for j in jobs if j.kind == "train"]):
                 for message in pool.map(execute, stage, [args.budget] * len(stage)):
                     print(message, flush=True)
-    results = collect_results(root)
+    stale: dict[str, list[str]] = {}
+    results = collect_results(root, stale)
     print_table(results, args.tasks)
+    if stale:
+        print(f"\n{len(stale)} finished run(s) left out: made with another config than the "
+              "current code's (move them away to run them again):")
+        for run, changed in stale.items():
+            print(f"  {run}: {', '.join(changed)}")
     try:
         paths = plot(results, args.tasks, root)
     except ImportError:

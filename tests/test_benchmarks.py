@@ -93,3 +93,37 @@ def test_penalty_ablation_table_from_hand_written_curves(tmp_path, capsys):
     # ends 40 and 50; from 10k: mean of 10..40 step 2.5 = 25, +10 for seed 1; last five:
     # lowest 30 and 40; omega 1 and 2.
     assert line.split()[5:] == ["2", "45.0", "+-", "5.0", "30.0", "35.0", "1.50"], line
+
+
+def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path):
+    # A finished run records its whole algorithm config; one made before a default changed
+    # (here: before penalize_features existed, or with it off) is reported, not tabled.
+    import json
+    from dataclasses import asdict
+
+    from reprdice.algos import make_config
+
+    reproduce = _load_benchmark("reproduce")
+    current = json.loads(json.dumps(asdict(make_config("reprdice", {}))))
+    cases = {"current": current,
+             "older": {k: v for k, v in current.items() if k != "penalize_features"},
+             "flipped": {**current, "penalize_features": not current["penalize_features"]}}
+    for name, algo_config in cases.items():
+        run = tmp_path / "experiment1" / name / "reprdice" / "seed0"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({
+            "run": {"algo": "reprdice", "algo_config": {}}, "algo_config": algo_config}))
+        (run / "summary.json").write_text(json.dumps({"normalized_score": 50.0}))
+        (run / "metrics.jsonl").write_text("")
+    stale: dict = {}
+    results = reproduce.collect_results(tmp_path, stale)
+    assert list(results) == [("1", "current", "reprdice")]
+    assert {Path(run).parts[-3]: fields for run, fields in stale.items()} == {
+        "older": ["penalize_features"], "flipped": ["penalize_features"]}
+    # Overrides the run asked for are part of what it should be, not staleness.
+    asked = tmp_path / "experiment1" / "current" / "reprdice" / "seed0" / "config.json"
+    saved = json.loads(asked.read_text())
+    saved["run"]["algo_config"] = {"batch_size": 64}
+    saved["algo_config"]["batch_size"] = 64
+    asked.write_text(json.dumps(saved))
+    assert reproduce.stale_fields(asked.parent) == []
