@@ -1,7 +1,8 @@
 """Build the shipped expert and medium weights and the manifest from SAC training output.
 
 For each task: the expert is the snapshot with the best evaluated return during training
-(or, with ``--candidates N``, the best under the protocol of the N best-evaluated ones);
+(or, with ``--candidates N``, the best under the protocol of the N best-evaluated ones,
+and the medium policy chosen under the protocol too);
 the medium policy is the earlier snapshot whose return is closest to one third of the
 expert's (D4RL's "medium"). Both are converted from stable-baselines3's actor layout into
 :class:`reprdice.nets.TanhGaussianActor` (no SB3 needed to use them) and re-scored with the
@@ -69,8 +70,10 @@ def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any
 
     ``candidates`` > 1 re-scores that many snapshots with the best training evaluations
     under the protocol and keeps the best of them as the expert: training evaluations
-    (10 episodes, noisy where episodes can fall) overrate the snapshot they pick. The
-    entry records how the expert was chosen.
+    (10 episodes, noisy where episodes can fall) overrate the snapshot they pick. The medium
+    policy is then the one, of as many earlier snapshots nearest a third of the expert's
+    protocol return by training evaluation, nearest it under the protocol. The entry records
+    how the expert was chosen.
     """
     history = json.loads((state_dir / task / "history.json").read_text())
     if not history:
@@ -86,9 +89,17 @@ def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any
         best = max(ranked, key=lambda h: scored[h["step"]].return_mean)
     else:
         best = ranked[0]
-    target = best["return_mean"] / 3.0
     earlier = [h for h in history if h["step"] < best["step"]] or history
-    medium = min(earlier, key=lambda h: abs(h["return_mean"] - target))
+    if scored:  # the same for the medium policy: a third of the expert's protocol return
+        target = scored[best["step"]].return_mean / 3.0
+        near = sorted(earlier, key=lambda h: abs(h["return_mean"] - target))[:len(ranked)]
+        for record in near:
+            scored.setdefault(record["step"], evaluate(policy_from_snapshot(
+                _snapshot(state_dir, task, record["step"])), task))
+        medium = min(near, key=lambda h: abs(scored[h["step"]].return_mean - target))
+    else:
+        target = best["return_mean"] / 3.0
+        medium = min(earlier, key=lambda h: abs(h["return_mean"] - target))
     entry: dict[str, Any] = {
         "sac_steps_trained": history[-1]["step"],
         "expert_selected_by": (f"best protocol return of the {len(ranked)} snapshots with the "
@@ -96,8 +107,7 @@ def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any
                                else "best training evaluation")}
     for quality, record in (("expert", best), ("medium", medium)):
         policy = policy_from_snapshot(_snapshot(state_dir, task, record["step"]))
-        result = scored.get(record["step"]) if quality == "expert" else None
-        result = result or evaluate(policy, task)
+        result = scored.get(record["step"]) or evaluate(policy, task)
         policy.save(weights_path(task, quality),
                     extra={"task": task, "quality": quality, "sac_step": record["step"]})
         entry[quality] = {**_score(result), "sac_step": record["step"],
