@@ -35,8 +35,9 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
   per step only their projections on omega and theta are taken. Only phi at the policy's pairs
   (s', a'), (s0, a0) is new: one pass, whose gradient flows to the actions only, with phi's
   1/sqrt(k) folded into omega. The feature penalty adds one pass of phi at the B interpolates
-  (0.78x the updates/s of f_xi alone, benchmarks/speed.py). f_xi sees its 3B rows in one pass,
-  the actor its 2B rows in one pass; no value leaves the device during an update.
+  (0.73x the updates/s of f_xi alone: 36.0 against 49.0, float32, 1 thread,
+  benchmarks/speed.py). f_xi sees its 3B rows in one pass, the actor its 2B rows in one pass;
+  no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
   restores it from its checkpoint instead of training it again.
