@@ -26,11 +26,11 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
   at the interpolates under no_grad, where it changes nothing); ``penalize_features=False``
   does that, without the wasted pass. Measured on one expert trajectory (session-3 ablation,
   benchmarks/results/2026-12-13/session3.md, ``benchmarks/penalty_ablation.py``): with f_xi
-  alone penalised, omega's norm grows without bound (25-30 after 40k updates) and 4 of 5
-  runs ended at 0 (HalfCheetah seed 0 fell from 87 to 0 after 30k updates, Walker2d never
-  rose; HalfCheetah seed 2 ended at 60); penalising the sum keeps omega's norm near 1-3 and
-  none of 5 ended at 0. phi's part of the
-  input gradient is written out (:func:`reprdice.algos.dice.relu_mlp_input_gradient`).
+  alone penalised, omega's norm grows without bound (25-30 after 40k updates) and 4 of 6
+  runs ended at 0 (HalfCheetah seed 0 fell from 87 to 0 after 30k updates, Walker2d seeds
+  0 and 1 never rose; the seed-2 runs ended at 60 and 71); penalising the sum keeps omega's
+  norm near 1-3 and none of 6 ended at 0. phi's part of the input gradient is written out
+  (:func:`reprdice.algos.dice.relu_mlp_input_gradient`).
 - Speed: phi(s, a), mu(s) and mu(s') of every expert row are computed once (they are frozen);
   per step only their projections on omega and theta are taken. Only phi at the policy's pairs
   (s', a'), (s0, a0) is new: one pass, whose gradient flows to the actions only, with phi's
