@@ -79,11 +79,16 @@ def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any
     if not history:
         raise SystemExit(f"{task}: no evaluated snapshots in {state_dir / task}")
     ranked = sorted(history, key=lambda h: h["return_mean"], reverse=True)[:max(1, candidates)]
-    scored = {}
+    scored: dict[int, Any] = {}
+
+    def protocol(step: int) -> Any:  # each snapshot is scored once
+        if step not in scored:
+            scored[step] = evaluate(policy_from_snapshot(_snapshot(state_dir, task, step)), task)
+        return scored[step]
+
     if len(ranked) > 1:
         for record in ranked:
-            scored[record["step"]] = evaluate(policy_from_snapshot(
-                _snapshot(state_dir, task, record["step"])), task)
+            protocol(record["step"])
             print(f"{task:12s} candidate step {record['step']:>8d}  return "
                   f"{scored[record['step']].return_mean:8.1f}", flush=True)
         best = max(ranked, key=lambda h: scored[h["step"]].return_mean)
@@ -93,10 +98,7 @@ def build_task(task: str, state_dir: Path, candidates: int = 1) -> dict[str, Any
     if scored:  # the same for the medium policy: a third of the expert's protocol return
         target = scored[best["step"]].return_mean / 3.0
         near = sorted(earlier, key=lambda h: abs(h["return_mean"] - target))[:len(ranked)]
-        for record in near:
-            scored.setdefault(record["step"], evaluate(policy_from_snapshot(
-                _snapshot(state_dir, task, record["step"])), task))
-        medium = min(near, key=lambda h: abs(scored[h["step"]].return_mean - target))
+        medium = min(near, key=lambda h: abs(protocol(h["step"]).return_mean - target))
     else:
         target = best["return_mean"] / 3.0
         medium = min(earlier, key=lambda h: abs(h["return_mean"] - target))
