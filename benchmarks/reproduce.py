@@ -66,6 +66,13 @@ BUDGETS = {
     "medium": Budget(50_000, 2500, 10, {"feature_dim": 1024, "steps": 20_000}),
     "full": Budget(100_000, 1000, 20, {"feature_dim": 1024, "steps": 100_000}),
 }
+# Representation settings: the data each is pre-trained on, and what it changes in the
+# budget's representation config. With the medium data, negatives come from all states: the
+# paper's expert-state negatives leave phi^T mu unbounded at the medium data's next states
+# off the expert states' support (HalfCheetah, small budget: positive pairs' phi^T mu 1.0e11
+# after 5k updates, held-out loss -2.3e11; the policy then never moved, 4.0 at every
+# evaluation). On expert data alone the two choices are the same distribution.
+SETTINGS: dict[str, dict[str, Any]] = {"expert": {}, "expert+medium": {"negatives": "all"}}
 # (experiment, algorithm, uses the medium data, representation setting or None)
 GRID = [
     ("1", "bc", False, None), ("1", "valuedice", False, None), ("1", "reprdice", False, "expert"),
@@ -84,6 +91,28 @@ class Job:
     medium: str | None = None
     representation: str | None = None
     expert_dataset: str | None = None
+    setting: str | None = None  # pretrain jobs: the representation setting
+
+
+def representation_config(budget: Budget, setting: str) -> "RepresentationConfig":
+    """The representation config of ``setting`` under ``budget``."""
+    from reprdice.algos.base import config_from_dict
+    from reprdice.algos.representation import RepresentationConfig
+
+    return config_from_dict(RepresentationConfig, {**budget.repr_overrides, **SETTINGS[setting]})
+
+
+def stale_representation(directory: Path, wanted: "RepresentationConfig") -> list[str]:
+    """Config fields in which the finished representation in ``directory`` differs from
+    ``wanted`` (empty when it matches or is not finished)."""
+    from dataclasses import asdict
+
+    meta = Path(directory) / "representation.json"
+    if not meta.exists():
+        return []
+    saved = json.loads(meta.read_text())["config"]
+    current = json.loads(json.dumps(asdict(wanted)))
+    return sorted(name for name, value in current.items() if saved.get(name, object()) != value)
 
 
 def expert_episodes(task: str) -> int:
@@ -103,10 +132,26 @@ def medium_subset(task: str, root: Path, medium_dataset: str | None) -> str:
     return str(path)
 
 
+def stale_representations(root: Path, budget: Budget) -> dict[str, list[str]]:
+    """Finished grid representations made with another config than ``budget`` makes for
+    their setting: directory -> differing fields."""
+    stale = {}
+    for meta in sorted(root.glob("representations/*/*/seed*/representation.json")):
+        setting = meta.parent.parent.name
+        if setting in SETTINGS:
+            changed = stale_representation(meta.parent, representation_config(budget, setting))
+            if changed:
+                stale[str(meta.parent)] = changed
+    return stale
+
+
 def plan(args: argparse.Namespace, root: Path) -> list[Job]:
-    """Representations first (runs need them), then runs, seed by seed."""
+    """Representations first (runs need them), then runs, seed by seed. A finished
+    representation made with another config than the grid's is not reused: neither it nor
+    a run that would reuse it is scheduled (:func:`stale_representations` lists them)."""
     from reprdice.experts.collect import ensure_dataset
 
+    budget = BUDGETS[args.budget]
     pretrains, trains = [], []
     for task in args.tasks:
         if args.expert_dataset is None:
@@ -119,9 +164,12 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
                 representation = None
                 if setting is not None:
                     representation = str(root / "representations" / task / setting / f"seed{seed}")
+                    if stale_representation(Path(representation),
+                                            representation_config(budget, setting)):
+                        continue
                     pretrains.append(Job("pretrain", task, seed, representation,
                                          medium=medium if uses_medium else None,
-                                         expert_dataset=args.expert_dataset))
+                                         expert_dataset=args.expert_dataset, setting=setting))
                 out = root / f"experiment{experiment}" / task / algo / f"seed{seed}"
                 trains.append(Job("train", task, seed, str(out), algo,
                                   medium if uses_medium else None, representation,
@@ -151,8 +199,8 @@ def execute(job: Job, budget_name: str) -> str:
     """Run one job in this process (a worker of the pool), on one torch thread."""
     import torch
 
-    from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import RepresentationConfig, pretrain
+    from reprdice.algos.base import load_imitation_data
+    from reprdice.algos.representation import pretrain
     from reprdice.training import JsonlSink, train
 
     torch.set_num_threads(1)
@@ -161,7 +209,7 @@ def execute(job: Job, budget_name: str) -> str:
     aux = (job.medium,) if job.medium else ()
     if job.kind == "pretrain":
         data = load_imitation_data(job.task, expert_episodes(job.task), job.expert_dataset, aux)
-        config = config_from_dict(RepresentationConfig, budget.repr_overrides)
+        config = representation_config(budget, job.setting)
         sink = JsonlSink(Path(job.out) / "metrics.jsonl")
         try:
             pretrain(data, config, seed=job.seed, sink=sink, out=job.out)
@@ -188,14 +236,30 @@ def stale_fields(run: Path) -> list[str]:
                   if saved["algo_config"].get(name, object()) != value)
 
 
-def collect_results(root: Path, stale: dict[str, list[str]] | None = None
+def stale_run_representation(run: Path, budget: Budget) -> list[str]:
+    """``representation.FIELD`` for each field in which the grid representation the run
+    reused differs from the one ``budget`` makes for its setting (empty for runs without
+    one, or with a representation from outside the grid)."""
+    used = json.loads((run / "config.json").read_text())["run"].get("representation")
+    if not used or Path(used).parent.name not in SETTINGS:
+        return []
+    wanted = representation_config(budget, Path(used).parent.name)
+    return [f"representation.{name}" for name in stale_representation(Path(used), wanted)]
+
+
+def collect_results(root: Path, stale: dict[str, list[str]] | None = None,
+                    budget: Budget | None = None
                     ) -> dict[tuple[str, str, str], list[dict[str, Any]]]:
     """(experiment, task, algo) -> finished runs' summary and evaluation curve. Runs made
-    with another config than the current code's go into ``stale`` (run -> fields) instead."""
+    with another config than the current code's, or (given the grid's ``budget``) on a
+    representation made with another config than the grid's, go into ``stale``
+    (run -> fields) instead."""
     results: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for summary_path in sorted(root.glob("experiment*/*/*/seed*/summary.json")):
         run = summary_path.parent
         changed = stale_fields(run)
+        if budget is not None:
+            changed += stale_run_representation(run, budget)
         if changed:
             if stale is not None:
                 stale[str(run)] = changed
@@ -304,8 +368,15 @@ def main(argv: list[str] | None = None) -> int:
                 for message in pool.map(execute, stage, [args.budget] * len(stage)):
                     print(message, flush=True)
     stale: dict[str, list[str]] = {}
-    results = collect_results(root, stale)
+    results = collect_results(root, stale, BUDGETS[args.budget])
     print_table(results, args.tasks)
+    stale_reprs = stale_representations(root, BUDGETS[args.budget])
+    if stale_reprs:
+        print(f"\n{len(stale_reprs)} representation(s) made with another config than "
+              "the grid's; they and the runs that reuse them are not run (move them away to "
+              "run them again):")
+        for directory, changed in stale_reprs.items():
+            print(f"  {directory}: {', '.join(changed)}")
     if stale:
         print(f"\n{len(stale)} finished run(s) left out: made with another config than the "
               "current code's (move them away to run them again):")

@@ -127,3 +127,52 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
     saved["algo_config"]["batch_size"] = 64
     asked.write_text(json.dumps(saved))
     assert reproduce.stale_fields(asked.parent) == []
+
+
+def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path):
+    # Experiment 2's representation uses all states as negatives; one made before that
+    # (expert negatives) is listed, not reused, and the finished run on it is not tabled.
+    import argparse
+    import json
+    from dataclasses import asdict
+
+    reproduce = _load_benchmark("reproduce")
+    budget = reproduce.BUDGETS["tiny"]
+    wanted = reproduce.representation_config(budget, "expert+medium")
+    assert wanted.negatives == "all"
+    assert reproduce.representation_config(budget, "expert").negatives == "expert"
+    old = tmp_path / "representations" / "hopper" / "expert+medium" / "seed0"
+    old.mkdir(parents=True)
+    saved = json.loads(json.dumps(asdict(wanted)))
+    (old / "representation.json").write_text(json.dumps({"config": {**saved, "negatives": "expert"}}))
+    fresh = tmp_path / "representations" / "hopper" / "expert" / "seed0"
+    fresh.mkdir(parents=True)
+    expert_saved = json.loads(json.dumps(asdict(reproduce.representation_config(budget, "expert"))))
+    (fresh / "representation.json").write_text(json.dumps({"config": expert_saved}))
+    assert reproduce.stale_representations(tmp_path, budget) == {str(old): ["negatives"]}
+
+    run = tmp_path / "experiment2" / "hopper" / "reprdice" / "seed0"
+    run.mkdir(parents=True)
+    from reprdice.algos import make_config
+    (run / "config.json").write_text(json.dumps({
+        "run": {"algo": "reprdice", "algo_config": {}, "representation": str(old)},
+        "algo_config": json.loads(json.dumps(asdict(make_config("reprdice", {}))))}))
+    (run / "summary.json").write_text(json.dumps({"normalized_score": 4.0}))
+    (run / "metrics.jsonl").write_text("")
+    stale: dict = {}
+    assert reproduce.collect_results(tmp_path, stale, budget) == {}
+    assert stale == {str(run): ["representation.negatives"]}
+    assert list(reproduce.collect_results(tmp_path)) == [("2", "hopper", "reprdice")]
+
+    expert, medium = tmp_path / "expert.npz", tmp_path / "medium.npz"
+    save_dataset(linear_system_episodes(1, 60, seed=0), expert)
+    save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
+    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, experiments=["1", "2"],
+                              algos=["reprdice"], expert_dataset=str(expert),
+                              medium_dataset=str(medium))
+    jobs = reproduce.plan(args, tmp_path)
+    # Experiment 1's representation is finished and current, so only its run is left;
+    # experiment 2's is stale, so neither it nor its run is scheduled.
+    assert [(j.kind, Path(j.out).parts[-3:]) for j in jobs] == [
+        ("train", ("hopper", "reprdice", "seed0"))]
+    assert Path(jobs[0].out).parts[-4] == "experiment1"
