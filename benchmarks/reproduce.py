@@ -7,9 +7,10 @@
 Experiment 1 (paper Fig. 3): expert data only, 1 trajectory (3 for Ant); BC, ValueDICE and
 ReprValueDICE (representation pre-trained on the same expert data).
 Experiment 2 (paper Fig. 4): the expert data plus 40x as many medium trajectories (120 for
-Ant); ReprValueDICE (representation pre-trained on expert + medium, imitation on the expert
-data) against DemoDICE and DWBC (both given the medium data), and ValueDICE on the expert
-data alone (the runs of experiment 1, drawn dashed).
+Ant); ReprValueDICE (representation pre-trained on expert + medium with negatives from all
+states, see SETTINGS; imitation on the expert data) against DemoDICE and DWBC (both given
+the medium data), and ValueDICE on the expert data alone (the runs of experiment 1, drawn
+dashed).
 
 Every run is a reprdice run directory (``reprdice train``), every representation an artifact
 (``reprdice pretrain``), under ``--out``. A finished run (summary.json) or representation
