@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -87,12 +88,16 @@ def test_bfloat16_pretraining_also_learns_the_linear_gaussian_dynamics():
 def test_expert_negatives_use_a_separate_batch_once_auxiliary_data_is_there():
     config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16)
     assert make_learner(tiny_data(auxiliary=False), config, 0, "cpu").reuse_next_states
-    with_aux = make_learner(tiny_data(), config, 0, "cpu")
+    with pytest.warns(UserWarning, match="negatives='all'"):
+        with_aux = make_learner(tiny_data(), config, 0, "cpu")
     assert not with_aux.reuse_next_states
     _, negatives = with_aux.next_batch()
     assert negatives.shape == (16, 12)  # 11 features plus the absorbing indicator
-    assert make_learner(tiny_data(), RepresentationConfig(feature_dim=8, negatives="all"),
-                        0, "cpu").reuse_next_states
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # all-state negatives are the safe choice: no warning
+        assert make_learner(tiny_data(), RepresentationConfig(feature_dim=8, negatives="all"),
+                            0, "cpu").reuse_next_states
+        make_learner(tiny_data(auxiliary=False), config, 0, "cpu")
     with pytest.raises(ValueError, match="negatives"):
         RepresentationConfig(negatives="random")
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -58,6 +59,10 @@ from reprdice.nets import DynamicsRepresentation, autocast, check_precision, flu
 ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
 NEGATIVE_SOURCES = ("expert", "all")
+EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
+    "negatives='expert' with auxiliary data: phi^T mu has no bound at auxiliary next states "
+    "off the expert states' support (measured: 1e11 on HalfCheetah + 40 medium episodes, "
+    "3.5e8 on go2-walk); negatives='all' is the choice that stays finite")
 
 
 @dataclass(frozen=True)
@@ -291,6 +296,8 @@ def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
                  device: torch.device | str) -> RepresentationLearner:
     """Transitions of all data (expert and auxiliary), negatives from p_n."""
     everything = data.all_episodes().transitions(absorbing=True)
+    if config.negatives == "expert" and data.auxiliary is not None:
+        warnings.warn(EXPERT_NEGATIVES_WITH_AUXILIARY_DATA, UserWarning, stacklevel=3)
     if config.negatives == "expert":
         negatives = data.expert.transitions(absorbing=True).observations
     else:
