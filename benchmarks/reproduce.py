@@ -222,10 +222,16 @@ def execute(job: Job, budget_name: str) -> str:
     return f"{job.kind} {job.algo or ''} {job.task} seed {job.seed}: {time.perf_counter() - started:.0f} s"
 
 
+# Fields added after runs were made, with the value that reproduces what the code did
+# before them: a run that predates one of these behaves as if it had that value.
+PREDATED_FIELDS: dict[str, Any] = {"normalizer": "representation"}
+
+
 def stale_fields(run: Path) -> list[str]:
     """The algorithm config fields whose value in the run's config.json is not what the
-    current code would use for the same overrides (a field the run predates counts too):
-    a finished run made before a default changed is not a result of the current code."""
+    current code would use for the same overrides (a field the run predates counts too,
+    unless PREDATED_FIELDS says what it did then): a finished run made before a default
+    changed is not a result of the current code."""
     from dataclasses import asdict
 
     from reprdice.algos import make_config
@@ -234,7 +240,7 @@ def stale_fields(run: Path) -> list[str]:
     current = json.loads(json.dumps(asdict(make_config(saved["run"]["algo"],
                                                        saved["run"]["algo_config"]))))
     return sorted(name for name, value in current.items()
-                  if saved["algo_config"].get(name, object()) != value)
+                  if saved["algo_config"].get(name, PREDATED_FIELDS.get(name, object())) != value)
 
 
 def stale_run_representation(run: Path, budget: Budget) -> list[str]:

@@ -107,7 +107,9 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
     current = json.loads(json.dumps(asdict(make_config("reprdice", {}))))
     cases = {"current": current,
              "older": {k: v for k, v in current.items() if k != "penalize_features"},
-             "flipped": {**current, "penalize_features": not current["penalize_features"]}}
+             "flipped": {**current, "penalize_features": not current["penalize_features"]},
+             # normalizer came later, and its default is what the code did before it.
+             "before_normalizer": {k: v for k, v in current.items() if k != "normalizer"}}
     for name, algo_config in cases.items():
         run = tmp_path / "experiment1" / name / "reprdice" / "seed0"
         run.mkdir(parents=True)
@@ -117,7 +119,7 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
         (run / "metrics.jsonl").write_text("")
     stale: dict = {}
     results = reproduce.collect_results(tmp_path, stale)
-    assert list(results) == [("1", "current", "reprdice")]
+    assert sorted(results) == [("1", "before_normalizer", "reprdice"), ("1", "current", "reprdice")]
     assert {Path(run).parts[-3]: fields for run, fields in stale.items()} == {
         "older": ["penalize_features"], "flipped": ["penalize_features"]}
     # Overrides the run asked for are part of what it should be, not staleness.

@@ -272,3 +272,53 @@ def test_feature_penalty_grows_with_omega_and_vanishes_with_it():
     later_plain, later_penalised = run(plain, 1)[-1], run(penalised, 1)[-1]
     assert later_penalised["reprvaluedice/gradient_penalty"] > \
         later_plain["reprvaluedice/gradient_penalty"] + 1e-3
+
+
+def test_rebased_representation_computes_the_same_features_of_the_raw_state():
+    # phi, mu re-based to another normaliser take states normalised by it and give what the
+    # original gives on states normalised by its own (absorbing coordinate: mean 0, std 1).
+    generator = np.random.default_rng(0)
+    representation = _representation()
+    own = Normalizer(np.append(generator.normal(size=11), 0.0).astype(np.float32),
+                     np.append(generator.uniform(0.5, 2.0, 11), 1.0).astype(np.float32))
+    other = Normalizer(np.append(generator.normal(size=11), 0.0).astype(np.float32),
+                       np.append(generator.uniform(0.1, 3.0, 11), 1.0).astype(np.float32))
+    representation.normalizer = own
+    rebased = representation.rebased(other)
+    raw = np.concatenate([generator.normal(size=(9, 11)) * 3, generator.integers(0, 2, (9, 1))],
+                         1).astype(np.float32)
+    actions = torch.as_tensor(generator.uniform(-1, 1, (9, 3)), dtype=torch.float32)
+    torch.testing.assert_close(rebased.phi(torch.as_tensor(other(raw)), actions),
+                               representation.nets.phi(torch.as_tensor(own(raw)), actions))
+    torch.testing.assert_close(rebased.mu(torch.as_tensor(other(raw))),
+                               representation.nets.mu(torch.as_tensor(own(raw))))
+    # The original is untouched, and a normaliser of the wrong size is refused.
+    assert not torch.equal(rebased.phi_net.body[0].weight, representation.nets.phi_net.body[0].weight)
+    with pytest.raises(ValueError, match="coordinate"):
+        representation.rebased(Normalizer.identity(5))
+
+
+def test_expert_normalizer_gives_the_imitation_networks_expert_statistics_and_same_features():
+    representation = _representation()
+    data = tiny_data(auxiliary=False)
+    observations = data.expert.transitions(absorbing=True).observations
+    shifted = observations.copy()
+    shifted[:, :-1] = shifted[:, :-1] * 2.0 + 1.0  # not the absorbing indicator
+    representation.normalizer = Normalizer.fit(shifted, absorbing=True)
+    learners = {}
+    for choice in ("representation", "expert"):
+        config = ReprValueDICEConfig(actor_hidden=(16, 16), f_hidden=(16, 16), batch_size=32,
+                                     normalizer=choice)
+        learners[choice] = ReprValueDICE(config, data, representation, seed=0,
+                                         device=torch.device("cpu"), representation_source="memory")
+    expert = Normalizer.fit(observations, absorbing=True)
+    np.testing.assert_allclose(learners["expert"].normalizer.std, expert.std)
+    np.testing.assert_allclose(learners["representation"].normalizer.std, representation.normalizer.std)
+    for name in ("phi", "mu_both"):
+        torch.testing.assert_close(getattr(learners["expert"].tables, name),
+                                   getattr(learners["representation"].tables, name),
+                                   rtol=1e-4, atol=1e-5)
+    metrics = run(learners["expert"], 3)[-1]
+    assert all(math.isfinite(float(v)) for v in metrics.values())
+    with pytest.raises(ValueError, match="normalizer"):
+        ReprValueDICEConfig(normalizer="dataset")

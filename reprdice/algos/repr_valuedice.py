@@ -41,8 +41,11 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
   restores it from its checkpoint instead of training it again.
-- Every network sees states normalised by the representation's normaliser (statistics of all
-  pre-training data), with the absorbing indicator; the imitation stage uses expert data only.
+- The actor and f_xi see states normalised by the representation's normaliser (statistics
+  of all pre-training data) or, with ``normalizer="expert"``, by the expert data's; phi and
+  mu are re-based to those inputs, so either way they compute the features they were
+  trained to. States carry the absorbing indicator; the imitation stage uses expert data
+  only.
 - ``precision="bfloat16"`` runs the network passes' matrix products in bfloat16 (AMX on
   recent x86 CPUs, tensor cores on GPUs); Q is assembled and the objective reduced in float32.
 """
@@ -62,12 +65,13 @@ from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (TanhGaussianActor, autocast, check_precision,
-                           orthogonal_regularization)
+from reprdice.nets import (DynamicsRepresentation, TanhGaussianActor, autocast,
+                           check_precision, orthogonal_regularization)
 from reprdice.policies import ActorPolicy
 
 # Rows of the feature tables computed per forward pass when they are built.
 _TABLE_CHUNK = 4096
+NORMALIZERS = ("representation", "expert")
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,11 @@ class ReprValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
+    normalizer: str = "representation"
+    """Statistics the actor and f_xi normalise states with: the representation's (all its
+    pre-training data) or the expert data's (ValueDICE's and BC's). phi and mu are re-based
+    to the same inputs exactly (:meth:`Representation.rebased`), so they compute the same
+    features either way."""
     repr_feature_dim: int = 1024
     """Inline pre-training: k."""
     repr_hidden: tuple[int, ...] = (256, 256)
@@ -115,6 +124,9 @@ class ReprValueDICEConfig:
     def __post_init__(self) -> None:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
+        if self.normalizer not in NORMALIZERS:
+            raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
+                             f"got {self.normalizer!r}")
         self.representation_config  # validates the inline pre-training fields now, not at step 1
 
     @property
@@ -178,13 +190,16 @@ class ReprValueDICE:
                  representation_source: str | None = None) -> None:
         self.config, self.data, self.seed, self.device = config, data, seed, device
         self.representation_source = representation_source
-        if representation is None:
+        expert_transitions = data.expert.transitions(absorbing=True)
+        feature_dim = config.repr_feature_dim if representation is None else representation.feature_dim
+        if config.normalizer == "expert":
+            self.normalizer = Normalizer.fit(expert_transitions.observations, absorbing=True)
+        elif representation is None:  # inline pre-training fits the same statistics
             everything = data.all_episodes().transitions(absorbing=True)
             self.normalizer = Normalizer.fit(everything.observations, absorbing=True)
-            feature_dim = config.repr_feature_dim
         else:
-            self.normalizer, feature_dim = representation.normalizer, representation.feature_dim
-        self.expert = TransitionSampler(data.expert.transitions(absorbing=True), self.normalizer,
+            self.normalizer = representation.normalizer
+        self.expert = TransitionSampler(expert_transitions, self.normalizer,
                                         config.batch_size, seed, device)
         obs_dim = self.expert.table.observations.shape[1]
         with seeded(seed):
@@ -197,6 +212,7 @@ class ReprValueDICE:
         self.actor_optimizer = adam(self.actor.parameters(), lr=config.actor_lr)
         self.noise = torch_generator(seed, 10, device)
         self.representation: Representation | None = None
+        self.features: DynamicsRepresentation | None = None  # phi, mu on self.normalizer's inputs
         self.tables: _FeatureTables | None = None
         if representation is not None:
             self._attach(representation)
@@ -223,7 +239,7 @@ class ReprValueDICE:
     @torch.no_grad()
     def _attach(self, representation: Representation) -> None:
         self.representation = representation
-        nets = representation.nets
+        nets = self.features = representation.rebased(self.normalizer)
         table = self.expert.table
         chunks = [(table.observations[i:i + _TABLE_CHUNK], table.actions[i:i + _TABLE_CHUNK],
                    table.next_observations[i:i + _TABLE_CHUNK])
@@ -250,7 +266,7 @@ class ReprValueDICE:
         s, a, s_next = expert.observations, expert.actions, expert.next_observations
         reuse = c.initial_states == "next_states"
         policy_states = s_next if reuse else torch.cat([s_next, s])  # next, then initial states
-        phi_head = self.representation.nets.phi_net
+        phi_head = self.features.phi_net
         with autocast(c.precision, self.device):
             actions, _ = self.actor.sample(policy_states, generator=self.noise)
             policy_pairs = torch.cat([policy_states, actions.float()], -1)

@@ -38,6 +38,7 @@ Each file is written atomically and the JSON last, so a directory with a JSON is
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import time
@@ -244,6 +245,30 @@ class Representation:
     @property
     def feature_dim(self) -> int:
         return self.nets.feature_dim
+
+    @torch.no_grad()
+    def rebased(self, normalizer: Normalizer) -> DynamicsRepresentation:
+        """phi and mu as functions of states normalised by ``normalizer`` instead of this
+        representation's own normaliser: the same functions of the raw state, exactly.
+
+        With x = (s - m_new) / s_new the representation's input is x * (s_new / s_own) +
+        (m_new - m_own) / s_own, an affine map per state coordinate that the first layer of
+        each network absorbs (W' = W diag(c), b' = b + W d); actions pass unchanged.
+        """
+        own, obs_dim = self.normalizer, self.nets.obs_dim
+        if normalizer.dim != obs_dim:
+            raise ValueError(f"normaliser of {normalizer.dim} coordinates for a representation "
+                             f"of {obs_dim}-coordinate states")
+        device = next(self.nets.parameters()).device
+        scale = torch.as_tensor(normalizer.std / own.std, device=device)
+        shift = torch.as_tensor((normalizer.mean - own.mean) / own.std, device=device)
+        nets = copy.deepcopy(self.nets)
+        for net in (nets.phi_net, nets.mu_net):
+            first = net.body[0]
+            state_weight = first.weight[:, :obs_dim]
+            first.bias += state_weight @ shift
+            state_weight *= scale
+        return nets
 
     def to_state(self) -> dict[str, Any]:
         """Everything in plain tensors, lists and dicts (``torch.load(weights_only=True)``)."""
