@@ -38,6 +38,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -222,9 +223,25 @@ def execute(job: Job, budget_name: str) -> str:
     return f"{job.kind} {job.algo or ''} {job.task} seed {job.seed}: {time.perf_counter() - started:.0f} s"
 
 
-# Fields added after runs were made, with the value that reproduces what the code did
-# before them: a run that predates one of these behaves as if it had that value.
-PREDATED_FIELDS: dict[str, Any] = {"normalizer": "representation"}
+def _normalizer_before_the_field(saved: dict[str, Any]) -> str:
+    """What ReprValueDICE's ``normalizer`` was, in effect, for a run made before the field:
+    the actor and f_xi used the representation's statistics. A representation pre-trained on
+    expert data alone has the expert statistics (the same fit of the same states, bit for
+    bit), which is what ``"expert"`` does now."""
+    run = saved["run"]
+    if run.get("representation"):
+        meta = Path(run["representation"]) / "representation.json"
+        if not meta.exists():
+            return "representation"
+        aux = json.loads(meta.read_text()).get("provenance", {}).get("aux_transitions")
+        return "expert" if aux == 0 else "representation"
+    return "representation" if run.get("aux_datasets") else "expert"
+
+
+# Fields added after runs were made, with what the code did before them (a function of the
+# saved config.json): a run that predates one of these behaves as if it had that value.
+PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
+    "normalizer": _normalizer_before_the_field}
 
 
 def stale_fields(run: Path) -> list[str]:
@@ -239,8 +256,12 @@ def stale_fields(run: Path) -> list[str]:
     saved = json.loads((run / "config.json").read_text())
     current = json.loads(json.dumps(asdict(make_config(saved["run"]["algo"],
                                                        saved["run"]["algo_config"]))))
-    return sorted(name for name, value in current.items()
-                  if saved["algo_config"].get(name, PREDATED_FIELDS.get(name, object())) != value)
+    def saved_value(name: str) -> Any:
+        if name in saved["algo_config"]:
+            return saved["algo_config"][name]
+        return PREDATED_FIELDS[name](saved) if name in PREDATED_FIELDS else object()
+
+    return sorted(name for name, value in current.items() if saved_value(name) != value)
 
 
 def stale_run_representation(run: Path, budget: Budget) -> list[str]:

@@ -108,20 +108,26 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
     cases = {"current": current,
              "older": {k: v for k, v in current.items() if k != "penalize_features"},
              "flipped": {**current, "penalize_features": not current["penalize_features"]},
-             # normalizer came later, and its default is what the code did before it.
-             "before_normalizer": {k: v for k, v in current.items() if k != "normalizer"}}
+             # normalizer came later. Before it, a run used the representation's statistics:
+             # the expert ones on expert data alone (the current default), not with
+             # auxiliary data.
+             "before_normalizer": {k: v for k, v in current.items() if k != "normalizer"},
+             "before_normalizer_aux": {k: v for k, v in current.items() if k != "normalizer"}}
     for name, algo_config in cases.items():
         run = tmp_path / "experiment1" / name / "reprdice" / "seed0"
         run.mkdir(parents=True)
+        aux = ["medium.npz"] if name.endswith("_aux") else []
         (run / "config.json").write_text(json.dumps({
-            "run": {"algo": "reprdice", "algo_config": {}}, "algo_config": algo_config}))
+            "run": {"algo": "reprdice", "algo_config": {}, "aux_datasets": aux},
+            "algo_config": algo_config}))
         (run / "summary.json").write_text(json.dumps({"normalized_score": 50.0}))
         (run / "metrics.jsonl").write_text("")
     stale: dict = {}
     results = reproduce.collect_results(tmp_path, stale)
     assert sorted(results) == [("1", "before_normalizer", "reprdice"), ("1", "current", "reprdice")]
     assert {Path(run).parts[-3]: fields for run, fields in stale.items()} == {
-        "older": ["penalize_features"], "flipped": ["penalize_features"]}
+        "older": ["penalize_features"], "flipped": ["penalize_features"],
+        "before_normalizer_aux": ["normalizer"]}
     # Overrides the run asked for are part of what it should be, not staleness.
     asked = tmp_path / "experiment1" / "current" / "reprdice" / "seed0" / "config.json"
     saved = json.loads(asked.read_text())

@@ -41,10 +41,10 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
   restores it from its checkpoint instead of training it again.
-- The actor and f_xi see states normalised by the representation's normaliser (statistics
-  of all pre-training data) or, with ``normalizer="expert"``, by the expert data's; phi and
-  mu are re-based to those inputs, so either way they compute the features they were
-  trained to. States carry the absorbing indicator; the imitation stage uses expert data
+- The actor and f_xi see states normalised by the expert data's statistics, as ValueDICE's
+  and BC's do (``normalizer="representation"``: by the representation's, those of all its
+  pre-training data); phi and mu are re-based to those inputs, so either way they compute
+  the features they were trained to. States carry the absorbing indicator; the imitation stage uses expert data
   only.
 - ``precision="bfloat16"`` runs the network passes' matrix products in bfloat16 (AMX on
   recent x86 CPUs, tensor cores on GPUs); Q is assembled and the objective reduced in float32.
@@ -99,11 +99,14 @@ class ReprValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
-    normalizer: str = "representation"
-    """Statistics the actor and f_xi normalise states with: the representation's (all its
-    pre-training data) or the expert data's (ValueDICE's and BC's). phi and mu are re-based
+    normalizer: str = "expert"
+    """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
+    and BC's) or the representation's (all its pre-training data). phi and mu are re-based
     to the same inputs exactly (:meth:`Representation.rebased`), so they compute the same
-    features either way."""
+    features either way. On expert data alone the two are the same statistics. With
+    auxiliary data they are not: HalfCheetah + 40 medium episodes (small budget, 3 seeds)
+    ended at 7.7 +- 1.0 on the representation's statistics, whose body-pitch spread is 11x
+    the expert's (the medium policies flip), and at 57.9 +- 11.2 on the expert's."""
     repr_feature_dim: int = 1024
     """Inline pre-training: k."""
     repr_hidden: tuple[int, ...] = (256, 256)
