@@ -77,6 +77,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="negatives of ReprValueDICE's inline pre-training (default all: "
                              "with expert negatives the simulator data's positive pairs grew "
                              "without bound here, phi^T mu 3.5e8 after 3k updates)")
+    parser.add_argument("--reprdice-set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a ReprValueDICE config field (repeatable), e.g. "
+                             "normalizer=representation")
     parser.add_argument("--max-episode-steps", type=int, default=None,
                         help="shorten episodes (data and evaluation), for quick checks")
     parser.add_argument("--out", type=Path, default=None,
@@ -90,6 +93,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.expert_episodes, args.aux_episodes, args.max_episode_steps = 2, 4, 100
     args.out = args.out or runs_dir() / "benchmarks" / ("go2-quick" if args.quick else "go2")
     return args
+
+
+def _reprdice_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    overrides: dict[str, Any] = {"repr_negatives": args.repr_negatives}
+    for item in args.reprdice_set:
+        name, separator, value = item.partition("=")
+        if not separator or not name:
+            raise SystemExit(f"--reprdice-set expects FIELD=VALUE, got {item!r}")
+        overrides[name] = value
+    return overrides
 
 
 def _options(base: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
@@ -151,7 +164,7 @@ def train_policy(method: str, task: str, seed: int, data: tuple[Path, Path],
             eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
             checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),
             env_options=_options(REAL, args),
-            algo_config={"repr_negatives": args.repr_negatives} if method == "reprdice" else {})
+            algo_config=_reprdice_overrides(args) if method == "reprdice" else {})
         train(config, progress=True)
     wall = json.loads(summary_path.read_text())["wall_time_s"]
     return ActorPolicy.load(out / "policy.pt"), float(wall)
