@@ -57,7 +57,11 @@ def test_reproduce_tiny_grid_runs_then_resumes(tmp_path):
             "--expert-dataset", str(expert), "--medium-dataset", str(medium)]
     first = _run(*args)
     assert "2 job(s) to run" in first and "(1)" in first
-    assert (tmp_path / "grid" / "experiment1.png").stat().st_size > 0
+    import importlib.util
+    if importlib.util.find_spec("matplotlib") is None:  # the optional 'bench' extra
+        assert "no plots: matplotlib is missing" in first
+    else:
+        assert (tmp_path / "grid" / "experiment1.png").stat().st_size > 0
     again = _run(*args)
     assert "0 job(s) to run" in again
 
