@@ -140,3 +140,20 @@ def test_pretraining_flushes_subnormal_floats_which_cpus_compute_in_microcode():
     config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2)
     pretrain(tiny_data(), config, seed=0)
     assert torch.tensor([subnormal]).mul(1.0).item() == 0.0
+
+
+def test_loading_a_diverged_representation_warns(tmp_path):
+    # The artifact is kept (it loads), but a held-out loss of -1e11, as expert negatives gave
+    # on HalfCheetah + medium data, is reported; a healthy one loads silently.
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2,
+                                  negatives="all")
+    representation = pretrain(tiny_data(), config, out=tmp_path / "rep")
+    assert abs(representation.diagnostics["repr/heldout_loss"]) < 1e3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Representation.load(tmp_path / "rep")
+    representation.diagnostics["repr/heldout_loss"] = -1.0e11
+    representation.save(tmp_path / "diverged")
+    with pytest.warns(UserWarning, match="diverged"):
+        loaded = Representation.load(tmp_path / "diverged")
+    assert loaded.feature_dim == 8

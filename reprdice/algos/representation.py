@@ -60,6 +60,10 @@ from reprdice.nets import DynamicsRepresentation, autocast, check_precision, flu
 ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
 NEGATIVE_SOURCES = ("expert", "all")
+# |held-out loss| beyond which a saved representation is reported as diverged on load. Healthy
+# ones measured here: -41 to -144 (MuJoCo, k = 256-1024); diverged ones: -2.3e11 (HalfCheetah
+# + medium) and -1.9e12 (go2-walk), both with expert negatives and auxiliary data.
+DIVERGED_HELDOUT_LOSS = 1e6
 EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
     "negatives='expert' with auxiliary data: phi^T mu has no bound at auxiliary next states "
     "off the expert states' support (measured: 1e11 on HalfCheetah + 40 medium episodes, "
@@ -312,9 +316,15 @@ class Representation:
             raise ValueError(f"{directory}: {WEIGHTS_FILE} does not match {META_FILE}")
         state["weights"] = torch.load(weights_path, map_location="cpu", weights_only=True)
         try:
-            return cls.from_state(state, device)
+            representation = cls.from_state(state, device)
         except ValueError as error:
             raise ValueError(f"{directory}: {error}") from None
+        heldout = representation.diagnostics.get("repr/heldout_loss")
+        if heldout is not None and not -DIVERGED_HELDOUT_LOSS < heldout < DIVERGED_HELDOUT_LOSS:
+            warnings.warn(f"{directory}: held-out loss {heldout:.3g}, so its pre-training most "
+                          f"likely diverged (negatives={representation.config.negatives!r}; "
+                          "see RepresentationConfig.negatives)", UserWarning, stacklevel=2)
+        return representation
 
 
 def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
