@@ -88,21 +88,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="tiny budget: go2-walk, 1 seed, 2 expert / 4 auxiliary "
                              "episodes of 2 s, 200 updates, 2 evaluation episodes")
     args = parser.parse_args(argv)
+    from reprdice.algos import make_config
+    from reprdice.cli import parse_sets
+
+    try:  # checked here, not after the stock controller's episodes
+        args.reprdice_overrides = {"repr_negatives": args.repr_negatives,
+                                   **parse_sets(args.reprdice_set)}
+        make_config("reprdice", args.reprdice_overrides)
+    except ValueError as error:
+        parser.error(f"--reprdice-set: {error}")
     if args.quick:
         args.tasks, args.seeds, args.steps, args.episodes = ["go2-walk"], [0], 200, 2
         args.expert_episodes, args.aux_episodes, args.max_episode_steps = 2, 4, 100
     args.out = args.out or runs_dir() / "benchmarks" / ("go2-quick" if args.quick else "go2")
     return args
-
-
-def _reprdice_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    overrides: dict[str, Any] = {"repr_negatives": args.repr_negatives}
-    for item in args.reprdice_set:
-        name, separator, value = item.partition("=")
-        if not separator or not name:
-            raise SystemExit(f"--reprdice-set expects FIELD=VALUE, got {item!r}")
-        overrides[name] = value
-    return overrides
 
 
 def _options(base: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
@@ -164,7 +163,7 @@ def train_policy(method: str, task: str, seed: int, data: tuple[Path, Path],
             eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
             checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),
             env_options=_options(REAL, args),
-            algo_config=_reprdice_overrides(args) if method == "reprdice" else {})
+            algo_config=args.reprdice_overrides if method == "reprdice" else {})
         train(config, progress=True)
     wall = json.loads(summary_path.read_text())["wall_time_s"]
     return ActorPolicy.load(out / "policy.pt"), float(wall)

@@ -256,6 +256,7 @@ def stale_fields(run: Path) -> list[str]:
     saved = json.loads((run / "config.json").read_text())
     current = json.loads(json.dumps(asdict(make_config(saved["run"]["algo"],
                                                        saved["run"]["algo_config"]))))
+
     def saved_value(name: str) -> Any:
         if name in saved["algo_config"]:
             return saved["algo_config"][name]

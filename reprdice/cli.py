@@ -184,7 +184,8 @@ def _add_run_options(parser: argparse.ArgumentParser, steps: int, out: str, conf
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _parse_sets(items: list[str]) -> dict[str, Any]:
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` strings (``--set``) as a dict of config overrides."""
     values = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -236,7 +237,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         aux_datasets=tuple(args.aux_datasets), representation=args.representation,
         eval_every=args.eval_every, eval_episodes=args.eval_episodes, log_every=args.log_every,
         checkpoint_every=args.checkpoint_every, device=args.device,
-        algo_config=_parse_sets(args.set), env_options=_env_options(args))
+        algo_config=parse_sets(args.set), env_options=_env_options(args))
     summary = _run_training(config, quiet=args.quiet)
     score = summary["normalized_score"]
     print(f"{args.algo} on {args.task}: return {summary['return_mean']:.1f} +- "
@@ -256,7 +257,7 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
     for name in ("steps", "expert_episodes", "log_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be at least 1")
-    config = config_from_dict(RepresentationConfig, {**_parse_sets(args.set), "steps": args.steps})
+    config = config_from_dict(RepresentationConfig, {**parse_sets(args.set), "steps": args.steps})
     data = load_imitation_data(args.task, args.expert_episodes, args.expert_dataset,
                                tuple(args.datasets), progress=not args.quiet)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,3 +27,18 @@ def test_quick_benchmark_writes_table_plots_and_rollouts(tmp_path, capsys):
     assert len(results["episodes"]["stock"]["go2-walk"]) == 2
     assert (out / "plots" / "base_height_cm.svg").read_text().startswith("<svg")
     assert (out / "rollouts" / "bc-go2-walk.npz").is_file()
+
+
+def test_reprdice_overrides_are_checked_before_anything_runs(capsys):
+    spec = importlib.util.spec_from_file_location("go2_benchmark", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    args = module.parse_args(["--reprdice-set", "normalizer=representation",
+                              "--reprdice-set", "penalize_features=false"])
+    assert args.reprdice_overrides == {"repr_negatives": "all", "normalizer": "representation",
+                                       "penalize_features": "false"}
+    for bad, reason in (("normaliser=expert", "unknown"), ("normalizer=raw", "normalizer must"),
+                        ("normalizer", "FIELD=VALUE")):
+        with pytest.raises(SystemExit):
+            module.parse_args(["--reprdice-set", bad])
+        assert reason in capsys.readouterr().err

@@ -44,8 +44,8 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
 - The actor and f_xi see states normalised by the expert data's statistics, as ValueDICE's
   and BC's do (``normalizer="representation"``: by the representation's, those of all its
   pre-training data); phi and mu are re-based to those inputs, so either way they compute
-  the features they were trained to. States carry the absorbing indicator; the imitation stage uses expert data
-  only.
+  the features they were trained to. States carry the absorbing indicator; the imitation
+  stage uses expert data only.
 - ``precision="bfloat16"`` runs the network passes' matrix products in bfloat16 (AMX on
   recent x86 CPUs, tensor cores on GPUs); Q is assembled and the objective reduced in float32.
 """

@@ -331,9 +331,9 @@ def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
                  device: torch.device | str) -> RepresentationLearner:
     """Transitions of all data (expert and auxiliary), negatives from p_n."""
     everything = data.all_episodes().transitions(absorbing=True)
-    if config.negatives == "expert" and data.auxiliary is not None:
-        warnings.warn(EXPERT_NEGATIVES_WITH_AUXILIARY_DATA, UserWarning, stacklevel=3)
     if config.negatives == "expert":
+        if data.auxiliary is not None:
+            warnings.warn(EXPERT_NEGATIVES_WITH_AUXILIARY_DATA, UserWarning, stacklevel=3)
         negatives = data.expert.transitions(absorbing=True).observations
     else:
         negatives = everything.observations
