@@ -36,6 +36,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -177,8 +178,25 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
                                   medium if uses_medium else None, representation,
                                   args.expert_dataset))
     done_pretrain = [j for j in pretrains if not Path(j.out, "representation.json").exists()]
-    done_train = [j for j in trains if not Path(j.out, "summary.json").exists()]
+    done_train = [j for j in trains if not Path(j.out, "summary.json").exists()
+                  or (getattr(args, "rerun_stale", False) and run_is_stale(Path(j.out), budget))]
     return list(dict.fromkeys(done_pretrain)) + done_train
+
+
+def run_is_stale(run: Path, budget: Budget) -> bool:
+    return bool(stale_fields(run) or stale_run_representation(run, budget))
+
+
+def set_aside(run: Path, root: Path) -> Path:
+    """Move a finished run out of the grid, to ``root/stale/<its path in the grid>[.N]``,
+    so the grid can run it again; nothing is deleted."""
+    target = root / "stale" / run.relative_to(root)
+    n = 1
+    while target.exists():
+        target = root / "stale" / f"{run.relative_to(root)}.{n}"
+        n += 1
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return Path(shutil.move(str(run), str(target)))
 
 
 def run_config(job: Job, budget: Budget) -> "RunConfig":
@@ -241,7 +259,9 @@ def _normalizer_before_the_field(saved: dict[str, Any]) -> str:
 # Fields added after runs were made, with what the code did before them (a function of the
 # saved config.json): a run that predates one of these behaves as if it had that value.
 PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
-    "normalizer": _normalizer_before_the_field}
+    "normalizer": _normalizer_before_the_field,
+    # ValueDICE's and ReprValueDICE's actor was PyTorch-initialised with a clamped log-std
+    "reference_actor": lambda saved: False}
 
 
 def stale_fields(run: Path) -> list[str]:
@@ -378,6 +398,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--medium-dataset", default=None,
                         help="medium data instead of the shipped one (one task only)")
     parser.add_argument("--table-only", action="store_true", help="run nothing, report")
+    parser.add_argument("--rerun-stale", action="store_true",
+                        help="run again the finished runs made with another config than the "
+                             "current code's (they are moved to GRID/stale/, not deleted)")
     args = parser.parse_args(argv)
     from reprdice.paths import runs_dir
 
@@ -389,6 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.table_only:
         jobs = plan(args, root)[:args.max_runs]
         print(f"{len(jobs)} job(s) to run in {root} (budget {args.budget})", flush=True)
+        for job in jobs:
+            if job.kind == "train" and Path(job.out, "summary.json").exists():
+                print(f"  stale run moved to {set_aside(Path(job.out), root)}", flush=True)
         pretrains = [j for j in jobs if j.kind == "pretrain"]
         # spawn: workers start clean, whatever this process's torch has initialised.
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
@@ -408,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {directory}: {', '.join(changed)}")
     if stale:
         print(f"\n{len(stale)} finished run(s) left out: made with another config than the "
-              "current code's (move them away to run them again):")
+              "current code's (--rerun-stale runs them again):")
         for run, changed in stale.items():
             print(f"  {run}: {', '.join(changed)}")
     try:

@@ -74,21 +74,30 @@ class TanhGaussianActor(nn.Module):
     """pi(a|s) = tanh(N(mean(s), diag(exp(log_std(s)))^2)), the SAC / ValueDICE actor.
 
     ``trunk`` is an MLP of ``hidden`` ReLU layers shared by the mean and log-std heads.
-    The deterministic action (used for evaluation) is ``tanh(mean)``.
+    The deterministic action (used for evaluation) is ``tanh(mean)``. The log-std head's
+    output is clamped into [log_std_min, log_std_max] (SB3's and SAC's convention), or with
+    ``squash_log_std`` mapped there smoothly by tanh (the ValueDICE reference's actor): then
+    an output of 0 means log-std -1.5 (std 0.22) instead of 0, and no gradient is cut.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
-                 log_std_min: float = LOG_STD_MIN, log_std_max: float = LOG_STD_MAX) -> None:
+                 log_std_min: float = LOG_STD_MIN, log_std_max: float = LOG_STD_MAX,
+                 squash_log_std: bool = False) -> None:
         super().__init__()
         self.obs_dim, self.act_dim, self.hidden = obs_dim, act_dim, tuple(hidden)
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
+        self.squash_log_std = squash_log_std
         self.trunk = mlp(obs_dim, hidden, 0)
         self.mean = nn.Linear(hidden[-1], act_dim)
         self.log_std = nn.Linear(hidden[-1], act_dim)
 
     def distribution_params(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         features = self.trunk(obs)
-        log_std = self.log_std(features).clamp(self.log_std_min, self.log_std_max)
+        raw = self.log_std(features)
+        if self.squash_log_std:
+            log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1.0)
+        else:
+            log_std = raw.clamp(self.log_std_min, self.log_std_max)
         return self.mean(features), log_std
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
@@ -114,7 +123,8 @@ class TanhGaussianActor(nn.Module):
 
     def config(self) -> dict:
         return {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
-                "log_std_min": self.log_std_min, "log_std_max": self.log_std_max}
+                "log_std_min": self.log_std_min, "log_std_max": self.log_std_max,
+                "squash_log_std": self.squash_log_std}
 
 
 def _gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
@@ -184,6 +194,25 @@ def orthogonal_init_(module: nn.Module, output_gain: float = 1.0) -> nn.Module:
         if layer.bias is not None:
             nn.init.zeros_(layer.bias)
     return module
+
+
+def reference_actor(obs_dim: int, act_dim: int, hidden: Sequence[int]) -> TanhGaussianActor:
+    """The ValueDICE reference's actor: orthogonal weights (gain 1) and zero biases, the
+    mean and log-std heads initialised as one orthogonal (2 act_dim, hidden) matrix (the
+    reference's single output layer, split), and the log-std squashed by tanh into [-5, 2]."""
+    actor = orthogonal_init_(TanhGaussianActor(obs_dim, act_dim, hidden, squash_log_std=True))
+    with torch.no_grad():
+        joint = nn.init.orthogonal_(torch.empty(2 * act_dim, actor.mean.in_features))
+        actor.mean.weight.copy_(joint[:act_dim])
+        actor.log_std.weight.copy_(joint[act_dim:])
+    return actor
+
+
+def make_actor(obs_dim: int, act_dim: int, hidden: Sequence[int], reference: bool) -> TanhGaussianActor:
+    """:func:`reference_actor` when ``reference``, else a PyTorch-initialised clamped-log-std actor."""
+    if reference:
+        return reference_actor(obs_dim, act_dim, hidden)
+    return TanhGaussianActor(obs_dim, act_dim, hidden)
 
 
 def orthogonal_regularization(module: nn.Module) -> torch.Tensor:

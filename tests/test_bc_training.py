@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from reprdice.algos.bc import bc_loss
-from reprdice.nets import TanhGaussianActor, orthogonal_regularization
+from reprdice.data import Normalizer
+from reprdice.nets import TanhGaussianActor, orthogonal_regularization, reference_actor
 from reprdice.policies import ActorPolicy
 from reprdice.training import MemorySink, RunConfig, train
 
@@ -53,6 +54,49 @@ def test_orthogonal_regularizer_vanishes_on_orthogonal_rows():
         layer.weight.copy_(torch.linalg.qr(torch.randn(3, 3))[0] * 2.0)
     assert orthogonal_regularization(layer).item() == pytest.approx(0.0, abs=1e-5)
 
+
+
+def test_squashed_log_std_maps_the_head_output_by_tanh_into_its_bounds():
+    actor = TanhGaussianActor(obs_dim=2, act_dim=1, hidden=(4,), squash_log_std=True)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+    # tanh(0) = 0: the middle of [-5, 2]
+    assert actor.distribution_params(torch.zeros(1, 2))[1].item() == pytest.approx(-1.5)
+    for raw, expected in [(50.0, 2.0), (-50.0, -5.0), (0.5, -5.0 + 3.5 * (math.tanh(0.5) + 1.0))]:
+        with torch.no_grad():
+            actor.log_std.bias.fill_(raw)
+        assert actor.distribution_params(torch.zeros(1, 2))[1].item() == pytest.approx(expected, abs=1e-6)
+
+
+def test_reference_actor_starts_orthogonal_and_narrow():
+    actor = reference_actor(obs_dim=11, act_dim=3, hidden=(64, 64))
+    hidden = actor.trunk[2].weight
+    assert torch.allclose(hidden @ hidden.T, torch.eye(64), atol=1e-5)
+    # the two heads are one orthogonal (2 act_dim, hidden) matrix, split
+    joint = torch.cat([actor.mean.weight, actor.log_std.weight])
+    assert torch.allclose(joint @ joint.T, torch.eye(6), atol=1e-5)
+    assert all(layer.bias.abs().max().item() == 0.0
+               for layer in actor.modules() if isinstance(layer, torch.nn.Linear))
+    # only the first layer (64 units from 11 inputs, rank 11) has correlated units
+    assert orthogonal_regularization(actor).item() == pytest.approx(
+        orthogonal_regularization(actor.trunk[0]).item(), rel=1e-4)
+    # at the paper's sizes the regulariser starts ~60x below PyTorch's default initialisation
+    wide, default = reference_actor(11, 3, (256, 256)), TanhGaussianActor(11, 3, (256, 256))
+    assert orthogonal_regularization(wide).item() < 0.05 * orthogonal_regularization(default).item()
+
+
+def test_saved_policy_keeps_its_log_std_squashing(tmp_path):
+    actor = reference_actor(obs_dim=4, act_dim=2, hidden=(8,))
+    policy = ActorPolicy(actor, Normalizer(np.zeros(4), np.ones(4)), absorbing=False)
+    loaded = ActorPolicy.load(policy.save(tmp_path / "policy.pt"))
+    assert loaded.actor.squash_log_std
+    obs = torch.randn(3, 4)
+    assert torch.equal(loaded.actor.distribution_params(obs)[1], actor.distribution_params(obs)[1])
+    # a policy file written before the option existed loads as a clamped-log-std actor
+    state = torch.load(tmp_path / "policy.pt", weights_only=True)
+    del state["actor_config"]["squash_log_std"]
+    assert not ActorPolicy.from_state(state).actor.squash_log_std
 
 def tiny_config(out, expert_file, **overrides) -> RunConfig:
     values = dict(algo="bc", task="hopper", out=str(out), expert_dataset=str(expert_file),

@@ -141,6 +141,36 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
     assert reproduce.stale_fields(asked.parent) == []
 
 
+
+def test_stale_runs_are_set_aside_not_deleted(tmp_path):
+    # --rerun-stale: a finished run made before the reference actor became the default is
+    # stale; set_aside moves it under GRID/stale/ (numbered when one is already there).
+    import json
+    from dataclasses import asdict
+
+    from reprdice.algos import make_config
+
+    reproduce = _load_benchmark("reproduce")
+    budget = reproduce.BUDGETS["tiny"]
+    current = json.loads(json.dumps(asdict(make_config("valuedice", {}))))
+    assert current["reference_actor"] is True
+    runs = {}
+    for name, algo_config in {"current": current,
+                              "predates": {k: v for k, v in current.items()
+                                           if k != "reference_actor"}}.items():
+        run = runs[name] = tmp_path / "experiment1" / name / "valuedice" / "seed0"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({
+            "run": {"algo": "valuedice", "algo_config": {}}, "algo_config": algo_config}))
+        (run / "summary.json").write_text(json.dumps({"normalized_score": 1.0}))
+    assert not reproduce.run_is_stale(runs["current"], budget)
+    assert reproduce.run_is_stale(runs["predates"], budget)
+    moved = reproduce.set_aside(runs["predates"], tmp_path)
+    assert moved == tmp_path / "stale" / "experiment1" / "predates" / "valuedice" / "seed0"
+    assert (moved / "summary.json").exists() and not runs["predates"].exists()
+    runs["predates"].mkdir(parents=True)
+    assert reproduce.set_aside(runs["predates"], tmp_path).name == "seed0.1"
+
 def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path):
     # Experiment 2's representation uses all states as negatives; one made before that
     # (expert negatives) is listed, not reused, and the finished run on it is not tabled.

@@ -65,7 +65,7 @@ from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (DynamicsRepresentation, TanhGaussianActor, autocast,
+from reprdice.nets import (DynamicsRepresentation, autocast, make_actor,
                            check_precision, orthogonal_regularization)
 from reprdice.policies import ActorPolicy
 
@@ -93,6 +93,11 @@ class ReprValueDICEConfig:
     penalises f_xi alone, as the authors' code does."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
+    reference_actor: bool = True
+    """The ValueDICE reference's actor (:func:`reprdice.nets.reference_actor`: orthogonal
+    initialisation, log-std squashed by tanh, initial std 0.22); False: PyTorch's default
+    initialisation and a clamped log-std (initial std 1), this project's actor before
+    session 5."""
     batch_size: int = 256
     """Expert transitions per update."""
     precision: str = "float32"
@@ -206,7 +211,8 @@ class ReprValueDICE:
                                         config.batch_size, seed, device)
         obs_dim = self.expert.table.observations.shape[1]
         with seeded(seed):
-            self.actor = TanhGaussianActor(obs_dim, data.act_dim, config.actor_hidden).to(device)
+            self.actor = make_actor(obs_dim, data.act_dim, config.actor_hidden,
+                                    config.reference_actor).to(device)
             self.f = q_network(obs_dim, data.act_dim, config.f_hidden).to(device)
         self.omega = nn.Parameter(torch.zeros(feature_dim, device=device))
         self.theta_raw = nn.Parameter(torch.zeros(feature_dim, device=device))

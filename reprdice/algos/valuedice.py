@@ -12,9 +12,10 @@ gradients are read from one graph and applied simultaneously with separate Adam 
 
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
-takes its next states and reuses a', :func:`reprdice.algos.dice.check_initial_states`); actions
-of the policy are
-reparameterised samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
+takes its next states and reuses a', :func:`reprdice.algos.dice.check_initial_states`); the
+actor is the reference's too (orthogonal initialisation, log-std squashed by tanh into
+[-5, 2], :func:`reprdice.nets.reference_actor`); actions of the policy are reparameterised
+samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
 interpolates of expert and replay (s, a) and of expert and replay (s', a'); the orthogonal
 regulariser (1e-4) covers every layer of the actor; states are normalised with expert
 statistics; a true termination leads to an absorbing state (bootstrapping is never masked).
@@ -41,7 +42,7 @@ from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_penalty,
                                  interpolate, minmax_step)
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (TanhGaussianActor, autocast, check_precision, mlp, orthogonal_init_,
+from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
 from reprdice.policies import ActorPolicy
 
@@ -62,6 +63,11 @@ class ValueDICEConfig:
     """Weight of the gradient penalty on Q."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
+    reference_actor: bool = True
+    """The ValueDICE reference's actor (:func:`reprdice.nets.reference_actor`: orthogonal
+    initialisation, log-std squashed by tanh, initial std 0.22); False: PyTorch's default
+    initialisation and a clamped log-std (initial std 1), this project's actor before
+    session 5."""
     replay_weight: float = 0.1
     """Mixture weight of auxiliary ("replay") data in the objective, when there is any."""
     batch_size: int = 256
@@ -90,7 +96,8 @@ class ValueDICE:
         self.config, self.normalizer, self.device = config, normalizer, device
         self.expert, self.replay = expert, replay
         with seeded(seed):
-            self.actor = TanhGaussianActor(obs_dim, act_dim, config.actor_hidden).to(device)
+            self.actor = make_actor(obs_dim, act_dim, config.actor_hidden,
+                                    config.reference_actor).to(device)
             self.q = q_network(obs_dim, act_dim, config.hidden).to(device)
         self.q_optimizer = adam(self.q.parameters(), lr=config.q_lr)
         self.actor_optimizer = adam(self.actor.parameters(), lr=config.actor_lr)
