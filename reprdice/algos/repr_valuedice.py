@@ -46,6 +46,11 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
   pre-training data); phi and mu are re-based to those inputs, so either way they compute
   the features they were trained to. States carry the absorbing indicator; the imitation
   stage uses expert data only.
+- The actor is ValueDICE's reference actor (:func:`reprdice.nets.reference_actor`:
+  orthogonal initialisation, log-std squashed by tanh, initial std 0.22);
+  ``reference_actor=False`` is PyTorch's default initialisation with a clamped log-std
+  (initial std 1, orthogonal regulariser ~650 instead of ~11, though its gradient stays
+  1/50 of the objective's either way: HalfCheetah, first 300 updates).
 - ``precision="bfloat16"`` runs the network passes' matrix products in bfloat16 (AMX on
   recent x86 CPUs, tensor cores on GPUs); Q is assembled and the objective reduced in float32.
 """
