@@ -179,7 +179,7 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
                                   args.expert_dataset))
     done_pretrain = [j for j in pretrains if not Path(j.out, "representation.json").exists()]
     done_train = [j for j in trains if not Path(j.out, "summary.json").exists()
-                  or (getattr(args, "rerun_stale", False) and run_is_stale(Path(j.out), budget))]
+                  or (args.rerun_stale and run_is_stale(Path(j.out), budget))]
     return list(dict.fromkeys(done_pretrain)) + done_train
 
 
@@ -190,11 +190,10 @@ def run_is_stale(run: Path, budget: Budget) -> bool:
 def set_aside(run: Path, root: Path) -> Path:
     """Move a finished run out of the grid, to ``root/stale/<its path in the grid>[.N]``,
     so the grid can run it again; nothing is deleted."""
-    target = root / "stale" / run.relative_to(root)
-    n = 1
+    place = root / "stale" / run.relative_to(root)
+    target, n = place, 1
     while target.exists():
-        target = root / "stale" / f"{run.relative_to(root)}.{n}"
-        n += 1
+        target, n = place.with_name(f"{place.name}.{n}"), n + 1
     target.parent.mkdir(parents=True, exist_ok=True)
     return Path(shutil.move(str(run), str(target)))
 

@@ -95,7 +95,8 @@ class TanhGaussianActor(nn.Module):
         features = self.trunk(obs)
         raw = self.log_std(features)
         if self.squash_log_std:
-            log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1.0)
+            span = self.log_std_max - self.log_std_min
+            log_std = self.log_std_min + 0.5 * span * (torch.tanh(raw) + 1.0)
         else:
             log_std = raw.clamp(self.log_std_min, self.log_std_max)
         return self.mean(features), log_std

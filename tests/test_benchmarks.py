@@ -211,7 +211,7 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
     args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, experiments=["1", "2"],
                               algos=["reprdice"], expert_dataset=str(expert),
-                              medium_dataset=str(medium))
+                              medium_dataset=str(medium), rerun_stale=False)
     jobs = reproduce.plan(args, tmp_path)
     # Experiment 1's representation is finished and current, so only its run is left;
     # experiment 2's is stale, so neither it nor its run is scheduled.

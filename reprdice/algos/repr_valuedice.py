@@ -70,8 +70,8 @@ from reprdice.algos.dice import (check_initial_states, dice_objective, gradient_
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (DynamicsRepresentation, autocast, make_actor,
-                           check_precision, orthogonal_regularization)
+from reprdice.nets import (DynamicsRepresentation, autocast, check_precision, make_actor,
+                           orthogonal_regularization)
 from reprdice.policies import ActorPolicy
 
 # Rows of the feature tables computed per forward pass when they are built.
