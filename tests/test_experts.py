@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from reprdice import envs
-from reprdice.data import save_dataset
+from reprdice.data import load_dataset, read_metadata, save_dataset
 from reprdice.evaluate import normalized_score
 from reprdice.experts import QUALITIES, load_policy, manifest, weights_path
 from reprdice.experts.build import actor_from_sb3
@@ -97,6 +97,19 @@ def test_default_dataset_is_generated_once_then_reused(_isolated_runs_dir):
     stamp = path.stat().st_mtime_ns
     assert ensure_dataset("hopper", "random", episodes=3) == path
     assert path.stat().st_mtime_ns == stamp
+
+
+def test_cached_dataset_of_another_observation_size_is_regenerated(_isolated_runs_dir):
+    """A task whose observation grew (go2-trot's gait clock) must not reuse old files."""
+    import dataclasses
+
+    path = ensure_dataset("hopper", "random", episodes=3)
+    fresh = load_dataset(path)
+    stale = dataclasses.replace(fresh, metadata={**fresh.metadata, "obs_dim": 9})
+    save_dataset(stale, path)
+    assert read_metadata(path)["obs_dim"] == 9
+    assert ensure_dataset("hopper", "random", episodes=3) == path
+    assert read_metadata(path)["obs_dim"] == 11 == envs.get_spec("hopper").obs_dim
 
 
 def test_export_matches_a_real_stable_baselines3_actor(tmp_path):

@@ -343,15 +343,13 @@ def test_trot_steps_in_place_with_diagonal_pairs(dynamics):
     obs, _ = env.reset(seed=5)
     contacts, velocities, ticks = [], [], []
     for _ in range(200):  # 4 s
-        ticks.append(int(controller.decode_phase(obs[None, 33:45], obs[None, 3:6])[0]))
+        ticks.append(int(controller.clock_tick(obs)[0]))
         obs, _, terminated, _, info = env.step(controller.act(obs[None])[0])
         assert not terminated
         contacts.append(info["foot_contact"])
         velocities.append(info["body_velocity"])
-    # The phase read back from the previous action advances one tick per step.
-    assert ticks[0] == -1 and ticks[1] == 0
-    cycle = controller.gait.ticks_per_cycle
-    assert all((b - a) % cycle == 1 for a, b in zip(ticks[1:], ticks[2:]))
+    # The gait steps to the environment's clock: tick 0 at reset, one tick per step.
+    assert ticks == [t % controller.gait.ticks_per_cycle for t in range(200)]
     air = ~np.array(contacts[50:])
     assert air.mean() > 0.20
     # Diagonal feet (FR+RL, FL+RR) leave and land together; the two pairs alternate.
@@ -362,6 +360,48 @@ def test_trot_steps_in_place_with_diagonal_pairs(dynamics):
     assert (air[:, [0, 3]].any(1) & air[:, [1, 2]].any(1)).mean() < 0.05  # no flight
     assert np.sqrt(np.mean(np.sum(np.array(velocities[50:])[:, :2] ** 2, axis=1))) < 0.1
     assert info["base_height"] > 0.25
+
+
+@pytest.mark.parametrize("dynamics", ["sim", "real"])
+def test_go2_trot_observes_an_exact_gait_clock_and_the_other_tasks_none(dynamics):
+    from reprdice.envs.go2.env import CLOCK, OBS_DIM
+    from reprdice.envs.go2.trot import TICKS_PER_CYCLE
+
+    env = envs.make("go2-trot", dynamics=dynamics)
+    assert env.observation_space.shape == (OBS_DIM + 2,) == (envs.get_spec("go2-trot").obs_dim,)
+    obs, _ = env.reset(seed=1)
+    clocks = [obs[CLOCK]]
+    for _ in range(TICKS_PER_CYCLE + 3):
+        obs, *_ = env.step(np.zeros(12, np.float32))
+        clocks.append(obs[CLOCK])
+    angles = 2 * np.pi * (np.arange(len(clocks)) % TICKS_PER_CYCLE) / TICKS_PER_CYCLE
+    # Exact on the "real" robot too: the clock is the robot's own state, not a sensor.
+    np.testing.assert_allclose(np.stack(clocks), np.stack([np.sin(angles), np.cos(angles)], 1),
+                               atol=1e-6)
+    env.reset(seed=2)
+    assert env.unwrapped._observation()[CLOCK] == pytest.approx([0.0, 1.0])
+    for task in ("go2-walk", "go2-turn"):
+        assert envs.make(task, dynamics=dynamics).reset(seed=0)[0].shape == (OBS_DIM,)
+    with pytest.raises(ValueError, match="gait_clock_ticks"):
+        Go2Env(gait_clock_ticks=-1)
+
+
+def test_trot_controller_refuses_observations_without_a_clock():
+    from reprdice.envs.go2.trot import TrotController
+
+    obs, _ = envs.make("go2-walk").reset(seed=0)
+    with pytest.raises(ValueError, match="gait clock.*47 columns.*got 45"):
+        TrotController().act(obs[None])
+
+
+@needs_package
+def test_onnx_policy_reads_the_first_45_numbers_of_a_clocked_observation():
+    from reprdice.envs.go2.env import OBS_DIM
+    from reprdice.envs.go2.stock import StockController
+
+    obs, _ = envs.make("go2-trot").reset(seed=4)
+    controller = StockController()
+    assert np.array_equal(controller.act(obs[None]), controller.act(obs[None, :OBS_DIM]))
 
 
 def test_trot_is_deterministic_and_stateless_across_a_batch():

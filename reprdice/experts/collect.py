@@ -8,8 +8,9 @@ disk.
 Default datasets (40 expert, 160 medium, 40 random episodes, seed 0; for the Go2 tasks
 the sizes of :data:`reprdice.envs.go2.DATA_EPISODES`) are generated into
 ``runs/datasets/<task>/`` the first time something needs them and reused afterwards, as
-long as the policy weights they came from are unchanged. Environment options (the Go2's
-``dynamics``) are recorded in the metadata, and a ``dynamics`` option names the file.
+long as the policy weights they came from and the task's observation size are unchanged.
+Environment options (the Go2's ``dynamics``) are recorded in the metadata, and a
+``dynamics`` option names the file.
 """
 
 from __future__ import annotations
@@ -120,13 +121,17 @@ def default_dataset_path(task: str, quality: str, episodes: int | None = None, s
 def ensure_dataset(task: str, quality: str, episodes: int | None = None, seed: int = 0,
                    progress: bool = False, env_options: dict[str, Any] | None = None) -> Path:
     """Path of a generated dataset, collecting it first if it is missing or stale."""
-    envs.get_spec(task)
+    spec = envs.get_spec(task)
     episodes = episodes or default_episodes(task, quality)
     env_options = dict(env_options or {})
     path = default_dataset_path(task, quality, episodes, seed, env_options.get("dynamics"))
     if path.exists():
         try:
-            if read_metadata(path).get("source_policy_sha256") == policy_fingerprint(task, quality):
+            metadata = read_metadata(path)
+            # Same policy and the task's current observation layout (go2-trot gained a
+            # gait clock after datasets of 45 columns had been cached).
+            if (metadata.get("source_policy_sha256") == policy_fingerprint(task, quality)
+                    and metadata.get("obs_dim", spec.obs_dim) == spec.obs_dim):
                 return path
         except DatasetError:
             pass  # unreadable cache entry: regenerate it

@@ -17,7 +17,8 @@ from typing import Any
 import gymnasium as gym
 
 from reprdice.envs.go2.dynamics import PRESETS as DYNAMICS
-from reprdice.envs.go2.env import ACT_DIM, OBS_DIM, Go2Env
+from reprdice.envs.go2.env import ACT_DIM, CLOCK_DIM, OBS_DIM, Go2Env
+from reprdice.envs.go2.trot import TICKS_PER_CYCLE
 from reprdice.envs.go2.metrics import record_metrics
 from reprdice.envs.registry import TaskSpec, register
 
@@ -31,6 +32,9 @@ make about 3450 s."""
 QUALITY_OPTIONS = {"medium": {"random_commands": True}}
 """Environment options each data quality is collected with: the non-expert data follows
 random commands, as data gathered while an RL agent learns to track them would."""
+GAIT_CLOCKS = {"go2-trot": TICKS_PER_CYCLE}
+"""Tasks whose observation carries a gait clock (ticks per cycle): the trot in place, whose
+stock controller steps to it."""
 COMMANDS = {
     "go2-trot": ((0.0, 0.0, 0.0), "trot in place (0 m/s)"),
     "go2-walk": ((0.5, 0.0, 0.0), "walk forward at 0.5 m/s"),
@@ -38,19 +42,23 @@ COMMANDS = {
 }
 
 
-def _factory(command: tuple[float, float, float]):
+def _factory(command: tuple[float, float, float], gait_clock_ticks: int):
     def factory(**options: Any) -> gym.Env:
         options.setdefault("max_episode_steps", EPISODE_STEPS)
+        options.setdefault("gait_clock_ticks", gait_clock_ticks)
         return Go2Env(command=command, **options)
 
     return factory
 
 
 for _name, (_command, _description) in COMMANDS.items():
+    _clock = GAIT_CLOCKS.get(_name, 0)
     register(TaskSpec(
-        name=_name, factory=_factory(_command), obs_dim=OBS_DIM, act_dim=ACT_DIM,
+        name=_name, factory=_factory(_command, _clock),
+        obs_dim=OBS_DIM + (CLOCK_DIM if _clock else 0), act_dim=ACT_DIM,
         max_episode_steps=EPISODE_STEPS, family="go2",
         description=f"Unitree Go2: {_description}", options={"dynamics": "sim"},
         episode_metrics=record_metrics))
 
-__all__ = ["COMMANDS", "DATA_EPISODES", "DYNAMICS", "EPISODE_STEPS", "QUALITY_OPTIONS", "Go2Env"]
+__all__ = ["COMMANDS", "DATA_EPISODES", "DYNAMICS", "EPISODE_STEPS", "GAIT_CLOCKS", "QUALITY_OPTIONS",
+           "Go2Env"]

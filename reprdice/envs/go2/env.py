@@ -17,10 +17,15 @@ the stock controller reads as it is::
     [21:33] joint velocities x 0.05
     [33:45] the previous action, in [-1, 1]
 
-There is no gait clock: the ONNX policy has none, and the trot-in-place controller of
-``go2-trot`` (:mod:`reprdice.envs.go2.trot`) keeps its gait phase in the previous action
-[33:45], so a memoryless imitator sees all the expert's memory. On the "real" dynamics the
-sensed parts carry noise (the previous action is exact).
+With ``gait_clock_ticks=T`` (``go2-trot``: the cycle of its trot controller) two more
+numbers follow, a gait clock::
+
+    [45:47] sin, cos of 2 pi k / T, k control ticks since reset
+
+The trot-in-place controller (:mod:`reprdice.envs.go2.trot`) steps to that clock, so a
+memoryless imitator sees the phase the expert acts on. The ONNX policy of the other tasks
+has no clock and reads the first 45 numbers. On the "real" dynamics the sensed parts carry
+noise; the previous action and the clock, the robot's own software state, are exact.
 
 **The command loop** plays the operator with a joystick, the way the Go2's sport mode
 wraps its locomotion policy: the command eases toward the task's target (at most 0.01 m/s
@@ -55,6 +60,9 @@ from reprdice.envs.go2.model import (FOOT_GEOMS, JOINT_NAMES, LEGS, TRUNK, Model
 
 CONTROL_DT = 0.02
 OBS_DIM, ACT_DIM = 45, 12
+"""The observation without a gait clock; :data:`CLOCK_DIM` more with one."""
+CLOCK_DIM = 2
+CLOCK = slice(OBS_DIM, OBS_DIM + CLOCK_DIM)
 DEFAULT_POSE = np.array([0.0, 0.8, -1.5] * 4)
 """The controller's nominal standing pose (hip, thigh, calf per leg)."""
 ACTION_RANGE = np.array([1.0, 1.0, 1.6] * 4)
@@ -142,7 +150,7 @@ class Go2Env(gym.Env):
                  dynamics: str | Dynamics = "sim", model_path: str | None = None,
                  model_source: str = "auto", max_episode_steps: int = 1000,
                  command_loop: bool = True, random_commands: bool = False,
-                 render_mode: str | None = None, width: int = 480, height: int = 480) -> None:
+                 gait_clock_ticks: int = 0, render_mode: str | None = None, width: int = 480, height: int = 480) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.dynamics = get_dynamics(dynamics)
@@ -153,6 +161,9 @@ class Go2Env(gym.Env):
         self.random_commands = random_commands
         self.max_episode_steps = max_episode_steps
         self.render_mode, self._size, self._renderer = render_mode, (height, width), None
+        if gait_clock_ticks < 0:
+            raise ValueError(f"gait_clock_ticks must be >= 0 (0: no clock), got {gait_clock_ticks}")
+        self.gait_clock_ticks = int(gait_clock_ticks)
 
         model = self.model
         joints = [model.joint(name).id for name in JOINT_NAMES]
@@ -176,13 +187,17 @@ class Go2Env(gym.Env):
 
         self.loop = CommandLoop(enabled=command_loop)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,),
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_dim,),
                                                 dtype=np.float32)
         self._steps = 0
         self._target = DEFAULT_POSE.copy()
         self._applied = np.zeros(ACT_DIM)
         self._last_action = np.zeros(ACT_DIM)
         self._next_command_change = math.inf
+
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM + (CLOCK_DIM if self.gait_clock_ticks else 0)
 
     @property
     def dt(self) -> float:
@@ -240,9 +255,12 @@ class Go2Env(gym.Env):
             gravity += rng.normal(0.0, noise.gravity, 3)
             joints += rng.normal(0.0, noise.joint_position, ACT_DIM)
             velocities += rng.normal(0.0, noise.joint_velocity, ACT_DIM)
-        obs = np.concatenate([angular * ANGULAR_VELOCITY_SCALE, gravity, self.loop.sent,
-                              joints, velocities * JOINT_VELOCITY_SCALE, self._last_action])
-        return obs.astype(np.float32)
+        parts = [angular * ANGULAR_VELOCITY_SCALE, gravity, self.loop.sent, joints,
+                 velocities * JOINT_VELOCITY_SCALE, self._last_action]
+        if self.gait_clock_ticks:
+            phase = 2 * math.pi * (self._steps % self.gait_clock_ticks) / self.gait_clock_ticks
+            parts.append(np.array([math.sin(phase), math.cos(phase)]))
+        return np.concatenate(parts).astype(np.float32)
 
     def _info(self, fell: bool, touching: np.ndarray, forces: np.ndarray) -> dict[str, Any]:
         return {"qpos": self.data.qpos.copy(), "time": self._steps * CONTROL_DT,

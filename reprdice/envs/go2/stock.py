@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from reprdice.envs.go2.env import ACT_DIM, ACTION_RANGE
+from reprdice.envs.go2.env import ACT_DIM, ACTION_RANGE, OBS_DIM
 from reprdice.envs.go2.model import PACKAGE, PACKAGE_POLICY, package_file
 
 TROT_TASKS = ("go2-trot",)
@@ -85,7 +85,8 @@ class StockController:
         obs = np.asarray(observations, dtype=np.float64)
         if obs.ndim == 1:
             obs = obs[None]
-        inputs = obs.copy()
+        # A gait clock (go2-trot's observation) follows the 45 numbers the policy reads.
+        inputs = obs[:, :OBS_DIM].copy()
         inputs[:, LAST_ACTION] = obs[:, LAST_ACTION] * ACTION_RANGE / POLICY_ACTION_SCALE
         inputs = np.clip(inputs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
         with self._lock:

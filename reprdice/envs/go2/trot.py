@@ -28,25 +28,18 @@ stance feet are below it. A stance foot's target keeps the foot where it stands 
 and sideways (only its height is servoed): a soft horizontal PD toward a set point would
 fight the velocity term, which is what holds the trunk still or moves it.
 
-**Memory: the gait phase lives in the previous action.** Imitators are memoryless
-policies of the 45-number observation, which carries the previous action but no clock,
-and batched rollouts share one controller among many environments, so the controller is
-stateless and reads its phase back from the observation's previous action, the way the
-ONNX policy's only memory is its last output. The swing targets carry nothing but the
-phase: a swinging foot's height above the stance height is ``h sin(pi s)`` at swing
-progress ``s``, and the pair spreads apart along its diagonal by ``b sin(2 pi s)`` (out on
-the way up, back in on the way down: a small in-air loop), which tells the rising half of
-a swing from the falling one. Stride is common to both feet of a pair and yaw moves them
-across the diagonal, so neither changes the pair's mean height or its spread along the
-diagonal, and the stance pair, whose targets sit centimetres below the stance height
-(they carry the weight term), fits no swing. :meth:`TrotController.decode_phase` matches
-the previous action against every (pair, tick) of the gait, which recovers the tick
-exactly (the tilt between two ticks aside, which both signals are first-order blind to),
-and the controller sends the next one. The zero action the environment starts an episode
-with begins the cycle at tick 0. The observation layout is unchanged, so the ONNX policy of
-the other tasks keeps its 45 inputs; the alternative, a gait clock added to the
-observation of every Go2 task, would have changed every consumer of ``OBS_DIM`` and every
-Go2 dataset for a signal the previous action already holds.
+**Memory: the gait phase is the environment's clock.** Imitators are memoryless policies
+of the observation, and batched rollouts share one controller among many environments, so
+the controller is stateless: it reads the tick to send from ``go2-trot``'s gait clock
+(:data:`reprdice.envs.go2.env.CLOCK`, ``sin, cos`` of the tick's angle, tick 0 at reset),
+and its ``ticks_per_cycle`` is the clock's (:data:`TICKS_PER_CYCLE`). An earlier version
+kept the phase in the previous action (a swinging pair's mean lift and a 1.5 cm spread
+along its diagonal, matched against a table of the gait), with no clock in the
+observation. The stock controller decodes that exactly, but an imitator's actions do not
+carry the phase to that precision: where the gait sends ticks 0, 1, 2, ..., a ReprValueDICE
+policy's first actions decoded as ticks 21, 13, 14, 14, 15, 16, 16, 17, 17, 17, 15, and
+every DICE seed fell within about a second while BC, averaging over phases, stood still.
+The swing keeps the in-air loop that spread drew, so the gait is the same as before.
 
 Measured (20 episodes of 20 s from seeds 0-19, after the 1 s warm-up; sim / "real"): no
 falls; foot air time 37.4 / 34.3 %; air-time correlation of diagonal partners 0.98 / 0.92;
@@ -69,8 +62,9 @@ import numpy as np
 import torch
 
 from reprdice.envs.go2.dynamics import SIM
-from reprdice.envs.go2.env import (ACT_DIM, ACTION_RANGE, ANGULAR_VELOCITY_SCALE, CONTROL_DT,
-                                   DEFAULT_POSE, JOINT_VELOCITY_SCALE, compiled_model)
+from reprdice.envs.go2.env import (ACT_DIM, ACTION_RANGE, ANGULAR_VELOCITY_SCALE, CLOCK,
+                                   CONTROL_DT, DEFAULT_POSE, JOINT_VELOCITY_SCALE, OBS_DIM,
+                                   compiled_model)
 from reprdice.envs.go2.model import FOOT_GEOMS, LEGS, TRUNK, ModelSource, resolve_source
 
 PAIR_A = (0, 3)
@@ -78,6 +72,8 @@ PAIR_A = (0, 3)
 PAIR_B = (1, 2)
 """FL and RR (front leg first)."""
 GRAVITY = 9.81
+TICKS_PER_CYCLE = 24
+"""The trot's cycle in control ticks, and go2-trot's gait clock."""
 
 
 @dataclass(frozen=True)
@@ -169,12 +165,13 @@ class LegGeometry:
 class TrotGait:
     """Gait and feedback settings of :class:`TrotController`."""
 
-    ticks_per_cycle: int = 24
-    """Control ticks per gait cycle (0.48 s: each pair steps about twice a second)."""
+    ticks_per_cycle: int = TICKS_PER_CYCLE
+    """Control ticks per gait cycle (0.48 s: each pair steps about twice a second); the
+    environment's gait clock must count the same."""
     swing_height: float = 0.07
     """Peak lift of a swinging foot above its stance height (m)."""
     swing_spread: float = 0.015
-    """Peak spread of a swinging pair along its diagonal (m); the phase's second channel."""
+    """Peak spread of a swinging pair along its diagonal (m): a small in-air loop."""
     body_height: float = 0.30
     """Trunk origin above the floor (m)."""
     foot_forward: float = 0.0
@@ -275,41 +272,20 @@ class TrotController:
         self._tangent = np.stack([-xy[:, 1], xy[:, 0]], axis=-1)
         self._outward = xy / np.linalg.norm(xy, axis=-1, keepdims=True)
         self._swing_progress = (np.arange(gait.half_cycle) + 0.5) / gait.half_cycle
-        self._lift_table = gait.swing_height * np.sin(np.pi * self._swing_progress)
-        self._spread_table = gait.swing_spread * np.sin(2 * np.pi * self._swing_progress)
 
     # ------------------------------------------------------------------ phase
-    def decode_phase(self, previous_actions: np.ndarray,
-                     gravity: np.ndarray | None = None) -> np.ndarray:
-        """The tick (batch,) at which each previous action was sent, or -1 for the zero
-        action the environment starts an episode with. ``gravity`` (batch, 3), the observed
-        gravity direction, undoes the tilt the targets were levelled with (to second
-        order: the trunk turns little in a tick, and a diagonal pair's mean height and
-        spread are first-order blind to tilt anyway)."""
-        previous_actions = np.atleast_2d(np.asarray(previous_actions, np.float64))
-        targets = DEFAULT_POSE + previous_actions * ACTION_RANGE
-        feet = self.geometry.forward(targets.reshape(-1, 4, 3))
-        if gravity is not None:
-            tilt = _tilt_matrices(np.atleast_2d(np.asarray(gravity, np.float64)))[2]
-            trunk_to_level = np.swapaxes(tilt, -1, -2)
-            feet = np.einsum("bij,bkj->bki", trunk_to_level, feet)
-        height = feet[..., 2] - self.stance_feet[:, 2]
-        # Every (pair, tick) is a candidate: the swinging pair's mean lift and its spread
-        # along its diagonal against the gait's. The stance pair fits no swing: its targets
-        # sit centimetres below the stance height (they carry the weight term).
-        errors = []
-        for pair in (PAIR_A, PAIR_B):
-            front, rear = feet[:, pair[0], :2], feet[:, pair[1], :2]
-            nominal = self.stance_feet[pair[0], :2] - self.stance_feet[pair[1], :2]
-            spread = (((front - rear) @ (nominal / np.linalg.norm(nominal)))
-                      - np.linalg.norm(nominal)) / 2
-            lift = height[:, list(pair)].mean(1)
-            errors.append(((lift[:, None] - self._lift_table) / self.gait.swing_height) ** 2
-                          + ((spread[:, None] - self._spread_table)
-                             / self.gait.swing_spread) ** 2)
-        ticks = np.argmin(np.concatenate(errors, axis=1), axis=1)
-        # The environment resets the previous action to exactly zero.
-        return np.where(np.any(previous_actions != 0, axis=1), ticks, -1)
+    def clock_tick(self, observations: np.ndarray) -> np.ndarray:
+        """The tick (batch,) that the observations' gait clock stands at."""
+        observations = np.atleast_2d(np.asarray(observations, np.float64))
+        if observations.shape[1] < CLOCK.stop:
+            raise ValueError(f"the trot controller steps to a gait clock: observations need "
+                             f"{CLOCK.stop} columns ({OBS_DIM} + sin, cos of the phase), got "
+                             f"{observations.shape[1]}; make the env with gait_clock_ticks="
+                             f"{self.gait.ticks_per_cycle} (go2-trot has it)")
+        sin, cos = observations[:, CLOCK.start], observations[:, CLOCK.start + 1]
+        turns = np.arctan2(sin, cos) / (2 * np.pi)
+        ticks = np.rint(turns * self.gait.ticks_per_cycle).astype(np.int64)
+        return ticks % self.gait.ticks_per_cycle
 
     # ------------------------------------------------------------------ control
     def foot_targets(self, tick: np.ndarray, command: np.ndarray, level_to_trunk: np.ndarray,
@@ -393,7 +369,7 @@ class TrotController:
         gravity, command = obs[:, 3:6], obs[:, 6:9]
         joints = (obs[:, 9:21] + DEFAULT_POSE).reshape(-1, 4, 3)
         joint_velocity = (obs[:, 21:33] / JOINT_VELOCITY_SCALE).reshape(-1, 4, 3)
-        tick = (self.decode_phase(obs[:, 33:45], gravity) + 1) % self.gait.ticks_per_cycle
+        tick = self.clock_tick(obs)
 
         roll, pitch, level_to_trunk = _tilt_matrices(gravity)
         measured_feet = self.geometry.forward(joints)
