@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import (BaseModel, ConfigDict, Field, ValidationInfo, create_model,
@@ -162,6 +163,18 @@ class EvaluateConfig(_Config):
                                                        "features for the inspector")
 
     _task = field_validator("task")(_check_task)
+
+    @field_validator("policy")
+    @classmethod
+    def _policy_fits_task(cls, value: str, info: ValidationInfo) -> str:
+        # A policy that exists already must fit the task; one that does not may be what the
+        # job this one waits for (after_id) will write, so the worker checks it then.
+        path = Path(value)
+        task = info.data.get("task")
+        if task is not None and (path.is_file() or (path / "policy.pt").is_file()):
+            from reprdice.cli import load_any_policy
+            load_any_policy(task, value)  # a ValueError names both sizes
+        return value
 
 
 def _field_from_action(action: argparse.Action) -> tuple[Any, Any]:

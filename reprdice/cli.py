@@ -296,7 +296,9 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
 
 
 def load_any_policy(task: str, source: str):
-    """A shipped policy name, a run directory (its policy.pt) or a policy file."""
+    """A shipped policy name, a run directory (its policy.pt) or a policy file; a ValueError
+    when a trained policy's sizes do not fit ``task``."""
+    from reprdice import envs
     from reprdice.experts import POLICY_NAMES, load_policy
     from reprdice.policies import ActorPolicy
 
@@ -308,7 +310,14 @@ def load_any_policy(task: str, source: str):
     if not path.is_file():
         raise FileNotFoundError(f"{source}: not a shipped policy name ({', '.join(POLICY_NAMES)}), "
                                 f"run directory with policy.pt, or policy file")
-    return ActorPolicy.load(path)
+    policy = ActorPolicy.load(path)
+    spec = envs.get_spec(task)
+    if (policy.obs_dim, policy.act_dim) != (spec.obs_dim, spec.act_dim):
+        # e.g. a go2-trot policy from before that task's observation gained its gait clock
+        raise ValueError(f"{source}: the policy reads {policy.obs_dim} observation features "
+                         f"and writes {policy.act_dim} actions, but task {task} has "
+                         f"{spec.obs_dim} and {spec.act_dim}")
+    return policy
 
 
 def cmd_eval(args: argparse.Namespace) -> None:

@@ -41,6 +41,8 @@ class ActorPolicy:
         self.absorbing = absorbing
         self.device = torch.device(device)
         self.act_dim = actor.act_dim
+        # The actor of an absorbing-state run reads one indicator column more.
+        self.obs_dim = actor.obs_dim - int(absorbing)
 
     def _inputs(self, observations: np.ndarray) -> torch.Tensor:
         obs = np.asarray(observations, dtype=np.float32)

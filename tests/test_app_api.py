@@ -108,6 +108,29 @@ def test_cancel_of_a_queued_job_and_dependencies(client):
     assert job["status"] == "failed" and "waits for" in job["error"] and job["attempts"] == 0
 
 
+def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_path):
+    from reprdice.data.normalizer import Normalizer
+    from reprdice.nets import TanhGaussianActor
+    from reprdice.policies import ActorPolicy
+
+    ActorPolicy(TanhGaussianActor(11, 3, hidden=(8,)), Normalizer.identity(11)).save(
+        tmp_path / "policy.pt")
+    before = client.get("/api/jobs").json()["total"]
+    response = client.post("/api/jobs", json={"kind": "evaluate", "config": {
+        "task": "halfcheetah", "policy": str(tmp_path)}})
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "config", "policy"] and "has 17 and 6" in error["msg"]
+    assert client.get("/api/jobs").json()["total"] == before
+    # The same policy on its own task, and a policy a queued job has yet to write, pass.
+    for policy in (tmp_path, tmp_path / "written-later"):
+        response = client.post("/api/jobs", json={"kind": "evaluate", "config": {
+            "task": "hopper", "policy": str(policy), "episodes": 1, "render_episodes": 0,
+            "projection": False}})
+        assert response.status_code == 201, response.text
+        client.post(f"/api/jobs/{response.json()['id']}/cancel")
+
+
 @pytest.mark.parametrize("body, field", [
     ({"kind": "imitate", "config": {**TINY_BC, "steps": 0}}, ["body", "config", "steps"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo": "nope"}}, ["body", "config", "algo"]),

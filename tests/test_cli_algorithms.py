@@ -75,3 +75,17 @@ def test_mistakes_end_in_one_line(files, capsys):
     assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"], "--steps",
                  "2", "--out", f"{files['tmp']}/d", "--set", "negatives=random", "--quiet"]) == 2
     assert "negatives must be one of" in capsys.readouterr().err
+
+
+def test_eval_refuses_a_policy_of_another_observation_size(tmp_path, capsys):
+    """E.g. a go2-trot policy from before its observation gained the gait clock."""
+    from reprdice.data.normalizer import Normalizer
+    from reprdice.nets import TanhGaussianActor
+    from reprdice.policies import ActorPolicy
+
+    hopper_policy = ActorPolicy(TanhGaussianActor(11, 3, hidden=(8,)), Normalizer.identity(11))
+    hopper_policy.save(tmp_path / "policy.pt")
+    assert main(["eval", "--task", "halfcheetah", "--policy", str(tmp_path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "reads 11 observation features and writes 3 actions" in err and "has 17 and 6" in err
