@@ -85,7 +85,8 @@ def test_eval_refuses_a_policy_of_another_observation_size(tmp_path, capsys):
 
     hopper_policy = ActorPolicy(TanhGaussianActor(11, 3, hidden=(8,)), Normalizer.identity(11))
     hopper_policy.save(tmp_path / "policy.pt")
-    assert main(["eval", "--task", "halfcheetah", "--policy", str(tmp_path), "--episodes", "1"]) == 2
+    code = main(["eval", "--task", "halfcheetah", "--policy", str(tmp_path), "--episodes", "1"])
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "reads 11 observation features and writes 3 actions" in err and "has 17 and 6" in err

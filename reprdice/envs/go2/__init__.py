@@ -60,5 +60,5 @@ for _name, (_command, _description) in COMMANDS.items():
         description=f"Unitree Go2: {_description}", options={"dynamics": "sim"},
         episode_metrics=record_metrics))
 
-__all__ = ["COMMANDS", "DATA_EPISODES", "DYNAMICS", "EPISODE_STEPS", "GAIT_CLOCKS", "QUALITY_OPTIONS",
-           "Go2Env"]
+__all__ = ["COMMANDS", "DATA_EPISODES", "DYNAMICS", "EPISODE_STEPS", "GAIT_CLOCKS",
+           "QUALITY_OPTIONS", "Go2Env"]

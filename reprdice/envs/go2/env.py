@@ -150,7 +150,8 @@ class Go2Env(gym.Env):
                  dynamics: str | Dynamics = "sim", model_path: str | None = None,
                  model_source: str = "auto", max_episode_steps: int = 1000,
                  command_loop: bool = True, random_commands: bool = False,
-                 gait_clock_ticks: int = 0, render_mode: str | None = None, width: int = 480, height: int = 480) -> None:
+                 gait_clock_ticks: int = 0, render_mode: str | None = None, width: int = 480,
+                 height: int = 480) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.dynamics = get_dynamics(dynamics)
@@ -162,7 +163,8 @@ class Go2Env(gym.Env):
         self.max_episode_steps = max_episode_steps
         self.render_mode, self._size, self._renderer = render_mode, (height, width), None
         if gait_clock_ticks < 0:
-            raise ValueError(f"gait_clock_ticks must be >= 0 (0: no clock), got {gait_clock_ticks}")
+            raise ValueError(f"gait_clock_ticks must be >= 0 (0: no clock), "
+                             f"got {gait_clock_ticks}")
         self.gait_clock_ticks = int(gait_clock_ticks)
 
         model = self.model
