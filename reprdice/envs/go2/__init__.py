@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 
 from reprdice.envs.go2.dynamics import PRESETS as DYNAMICS
-from reprdice.envs.go2.env import ACT_DIM, CLOCK_DIM, OBS_DIM, Go2Env
+from reprdice.envs.go2.env import ACT_DIM, Go2Env, observation_size
 from reprdice.envs.go2.trot import TICKS_PER_CYCLE
 from reprdice.envs.go2.metrics import record_metrics
 from reprdice.envs.registry import TaskSpec, register
@@ -55,7 +55,7 @@ for _name, (_command, _description) in COMMANDS.items():
     _clock = GAIT_CLOCKS.get(_name, 0)
     register(TaskSpec(
         name=_name, factory=_factory(_command, _clock),
-        obs_dim=OBS_DIM + (CLOCK_DIM if _clock else 0), act_dim=ACT_DIM,
+        obs_dim=observation_size(_clock), act_dim=ACT_DIM,
         max_episode_steps=EPISODE_STEPS, family="go2",
         description=f"Unitree Go2: {_description}", options={"dynamics": "sim"},
         episode_metrics=record_metrics))

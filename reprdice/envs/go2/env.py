@@ -63,6 +63,13 @@ OBS_DIM, ACT_DIM = 45, 12
 """The observation without a gait clock; :data:`CLOCK_DIM` more with one."""
 CLOCK_DIM = 2
 CLOCK = slice(OBS_DIM, OBS_DIM + CLOCK_DIM)
+
+
+def observation_size(gait_clock_ticks: int) -> int:
+    """Numbers in the observation of a Go2Env made with ``gait_clock_ticks``."""
+    return OBS_DIM + (CLOCK_DIM if gait_clock_ticks else 0)
+
+
 DEFAULT_POSE = np.array([0.0, 0.8, -1.5] * 4)
 """The controller's nominal standing pose (hip, thigh, calf per leg)."""
 ACTION_RANGE = np.array([1.0, 1.0, 1.6] * 4)
@@ -199,7 +206,7 @@ class Go2Env(gym.Env):
 
     @property
     def obs_dim(self) -> int:
-        return OBS_DIM + (CLOCK_DIM if self.gait_clock_ticks else 0)
+        return observation_size(self.gait_clock_ticks)
 
     @property
     def dt(self) -> float:
