@@ -165,7 +165,7 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
         if args.expert_dataset is None:
             ensure_dataset(task, "expert")  # here, not raced by parallel workers
         medium = medium_subset(task, root, args.medium_dataset) if "2" in args.experiments else None
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             for experiment, algo, uses_medium, setting in GRID:
                 if experiment not in args.experiments or (args.algos and algo not in args.algos):
                     continue
@@ -496,7 +496,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="small")
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
-    parser.add_argument("--seeds", type=int, default=None, help="default 3 (small, tiny), 5 (full)")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="how many seeds: default 3 (small, tiny), 5 (full)")
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="seeds run from this one: --first-seed 5 --seeds 5 adds seeds "
+                             "5-9, e.g. on a second machine")
     parser.add_argument("--experiments", nargs="+", choices=("1", "2"), default=["1", "2"])
     parser.add_argument("--algos", nargs="+", default=None, help="only these algorithms")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel, one thread each")
@@ -519,6 +523,8 @@ def main(argv: list[str] | None = None) -> int:
     from reprdice.paths import runs_dir
 
     args.seeds = args.seeds or (5 if args.budget == "full" else 3)
+    if args.seeds < 1 or args.first_seed < 0:
+        parser.error("--seeds must be at least 1 and --first-seed at least 0")
     try:
         args.overrides = parse_overrides(args.overrides)
     except ValueError as error:

@@ -257,8 +257,8 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
     expert, medium = tmp_path / "expert.npz", tmp_path / "medium.npz"
     save_dataset(linear_system_episodes(1, 60, seed=0), expert)
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
-    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, experiments=["1", "2"],
-                              algos=["reprdice"], expert_dataset=str(expert),
+    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+                              experiments=["1", "2"], algos=["reprdice"], expert_dataset=str(expert),
                               medium_dataset=str(medium), rerun_stale=False, overrides={})
     jobs = reproduce.plan(args, tmp_path)
     # Experiment 1's representation is finished and current, so only its run is left;
@@ -285,8 +285,8 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
 
     def args(overrides):
-        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=2, experiments=["1"],
-                                  algos=["bc"], expert_dataset=str(expert), medium_dataset=None,
+        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=2, first_seed=0,
+                                  experiments=["1"], algos=["bc"], expert_dataset=str(expert), medium_dataset=None,
                                   rerun_stale=False, overrides=overrides)
 
     jobs = reproduce.plan(args({"bc": {"lr": "1e-5"}}), tmp_path)
@@ -303,6 +303,10 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
         reproduce.plan(args({"bc": {"lr": "1e-5"}}), tmp_path)
     # Without --set that run is the grid's own (finished), and seed 1 is left to run.
     assert [(job.seed, job.overrides) for job in reproduce.plan(args({}), tmp_path)] == [(1, ())]
+    # --first-seed adds seeds after those: seeds 3 and 4, none of them finished.
+    later = args({})
+    later.first_seed = 3
+    assert [job.seed for job in reproduce.plan(later, tmp_path)] == [3, 4]
 
 
 def test_reproduce_refuses_overrides_without_their_own_grid():
