@@ -42,6 +42,16 @@ class _Config(BaseModel):
                 raise ValueError(f"dynamics applies to the Go2 tasks, not {task}")
         return value
 
+    @field_validator("checkpoint_every", check_fields=False)
+    @classmethod
+    def _checkpoint_on_log_boundary(cls, value: int, info: ValidationInfo) -> int:
+        # Training and pre-training checkpoint on log boundaries, so a resumed run logs
+        # exactly what an uninterrupted one does.
+        log_every = info.data.get("log_every")
+        if log_every and value % log_every:
+            raise ValueError(f"must be a multiple of log_every ({log_every})")
+        return value
+
 
 Dynamics = Literal["sim", "real"] | None
 DYNAMICS_FIELD = Field(default=None, description="Go2 tasks: the nominal simulator (sim, "
@@ -124,15 +134,6 @@ class ImitateConfig(_Config):
             raise ValueError(f"algorithm {entry.name} does not use a pretrained representation")
         return value or None
 
-    @field_validator("checkpoint_every")
-    @classmethod
-    def _on_log_boundary(cls, value: int, info) -> int:
-        # The loop checkpoints on log boundaries so a resumed run logs exactly the same.
-        log_every = info.data.get("log_every")
-        if log_every and value % log_every:
-            raise ValueError(f"must be a multiple of log_every ({log_every})")
-        return value
-
     @field_validator("algo_config")
     @classmethod
     def _algo_fields(cls, value: dict[str, Any], info) -> dict[str, Any]:
@@ -210,8 +211,7 @@ def model_from_command(command: str, model_name: str) -> type[BaseModel] | None:
         if action.dest in ("help", "out", "quiet", "json") or not action.option_strings:
             continue
         fields[action.dest] = _field_from_action(action)
-    return create_model(model_name, __config__=ConfigDict(extra="forbid"),
-                        __doc__=sub.description, **fields)
+    return create_model(model_name, __base__=_Config, __doc__=sub.description, **fields)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ Runners run inside the worker process (``python -m app.worker``), never in the s
 from __future__ import annotations
 
 import json
+import os
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -115,6 +116,7 @@ class JsonlFollower:
     def __init__(self, path: Path, sink: MetricSink, interval_s: float = 0.5) -> None:
         self.path, self.sink, self.interval_s = path, sink, interval_s
         self._offset = 0
+        self._identity: tuple[int, int] | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -134,6 +136,11 @@ class JsonlFollower:
         if not self.path.exists():
             return
         with self.path.open("rb") as handle:
+            identity = os.fstat(handle.fileno())
+            if (identity.st_ino, identity.st_dev) != self._identity or identity.st_size < self._offset:
+                # A resumed command rewrites the file without the records after its
+                # checkpoint: read it again from the start (the sink replaces those steps).
+                self._identity, self._offset = (identity.st_ino, identity.st_dev), 0
             handle.seek(self._offset)
             data = handle.read()
         complete = data[:data.rfind(b"\n") + 1]

@@ -264,7 +264,7 @@ def execute(job: Job, budget_name: str) -> str:
     import torch
 
     from reprdice.algos.base import load_imitation_data
-    from reprdice.algos.representation import pretrain
+    from reprdice.algos.representation import interrupted_step, pretrain
     from reprdice.training import JsonlSink, train
 
     torch.set_num_threads(1)
@@ -274,7 +274,8 @@ def execute(job: Job, budget_name: str) -> str:
     if job.kind == "pretrain":
         data = load_imitation_data(job.task, expert_episodes(job.task), job.expert_dataset, aux)
         config = representation_config(budget, job.setting)
-        sink = JsonlSink(Path(job.out) / "metrics.jsonl")
+        # An interrupted pre-training resumes from its checkpoint, as runs do.
+        sink = JsonlSink(Path(job.out) / "metrics.jsonl", resume_step=interrupted_step(job.out))
         try:
             pretrain(data, config, seed=job.seed, sink=sink, out=job.out)
         finally:

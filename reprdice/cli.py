@@ -130,6 +130,10 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                      config="the representation config, e.g. --set feature_dim=256")
     pre.add_argument("--eval-every", type=int, default=5000,
                      help="updates between held-out diagnostics (default 5000)")
+    pre.add_argument("--checkpoint-every", type=int, default=10_000,
+                     help="updates between checkpoints, a multiple of --log-every; an "
+                          "interrupted pre-training resumes from its last one when run again "
+                          "with the same --out (default 10000)")
 
     ev = commands.add_parser(
         "eval", help="evaluate a policy by the paper's protocol",
@@ -251,24 +255,32 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_pretrain(args: argparse.Namespace) -> None:
     from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import META_FILE, RepresentationConfig, pretrain
+    from reprdice.algos.representation import (META_FILE, RepresentationConfig,
+                                               interrupted_step, pretrain)
     from reprdice.training import JsonlSink, RunError
     from reprdice.training.loop import resolve_device
 
     out = Path(args.out)
     if (out / META_FILE).exists():
         raise RunError(f"{out} already holds a representation; choose another --out or delete it")
-    for name in ("steps", "expert_episodes", "log_every"):
+    for name in ("steps", "expert_episodes", "log_every", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be at least 1")
+    if args.checkpoint_every % args.log_every:
+        raise ValueError(f"--checkpoint-every ({args.checkpoint_every}) must be a multiple of "
+                         f"--log-every ({args.log_every})")
     config = config_from_dict(RepresentationConfig, {**parse_sets(args.set), "steps": args.steps})
     data = load_imitation_data(args.task, args.expert_episodes, args.expert_dataset,
                                tuple(args.datasets), progress=not args.quiet)
     out.mkdir(parents=True, exist_ok=True)
+    resumed = interrupted_step(out)
+    if resumed is not None and not args.quiet:
+        print(f"resuming the pre-training in {out} from update {resumed}")
     bar = None
     if not args.quiet:
         from tqdm import tqdm
-        bar = tqdm(total=config.steps, desc=f"pretrain {args.task}", unit="upd", dynamic_ncols=True)
+        bar = tqdm(total=config.steps, initial=resumed or 0, desc=f"pretrain {args.task}",
+                   unit="upd", dynamic_ncols=True)
 
     class Sink(JsonlSink):
         def log(self, step: int, metrics: dict[str, float]) -> None:
@@ -278,11 +290,12 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
                     f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}, "
                     f"held-out loss {metrics['repr/heldout_loss']:.4g}")
 
-    sink = Sink(out / "metrics.jsonl")
+    sink = Sink(out / "metrics.jsonl", resume_step=resumed)
     try:
         representation = pretrain(data, config, seed=args.seed, device=resolve_device(args.device),
                                   sink=sink, out=out, log_every=args.log_every,
                                   eval_every=args.eval_every,
+                                  checkpoint_every=args.checkpoint_every,
                                   on_step=(lambda _: bar.update(1)) if bar else None)
     finally:
         sink.close()

@@ -97,6 +97,23 @@ def test_cancel_kills_the_process_group_and_retry_resumes(client, tiny_expert_da
     assert log.count("reprdice job") >= 2
 
 
+def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_dataset):
+    config = {"task": "hopper", "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000,
+              "log_every": 100, "checkpoint_every": 100,
+              "set": ["feature_dim=16", "hidden=32,32", "batch_size=32"]}
+    job_id = client.post("/api/jobs", json={"kind": "pretrain", "config": config}).json()["id"]
+    wait_for(lambda: (_job(client, job_id)["progress_step"] or 0) >= 300,
+             what="pre-training past its first checkpoints")
+    client.post(f"/api/jobs/{job_id}/cancel")
+    assert client.post(f"/api/jobs/{job_id}/retry").json()["status"] == "queued"
+    wait_for(lambda: "resuming the pre-training" in
+             client.get(f"/api/jobs/{job_id}/logs").json()["text"], what="the retry to resume")
+    client.post(f"/api/jobs/{job_id}/cancel")
+    series = client.get(f"/api/jobs/{job_id}/metrics",
+                        params={"keys": ["repr/loss"]}).json()["series"][0]["steps"]
+    assert series == list(range(100, 100 * len(series) + 1, 100))  # no step twice, none lost
+
+
 def test_cancel_of_a_queued_job_and_dependencies(client):
     # 'after' a job that gets cancelled: the dependent fails without ever starting.
     first = client.post("/api/jobs", json={"kind": "imitate", "config": {
@@ -137,6 +154,8 @@ def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_pa
     ({"kind": "imitate", "config": {**TINY_BC, "task": "moon"}}, ["body", "config", "task"]),
     ({"kind": "imitate", "config": {**TINY_BC, "out": "/tmp/x"}}, ["body", "config", "out"]),
     ({"kind": "imitate", "config": {**TINY_BC, "checkpoint_every": 75}},
+     ["body", "config", "checkpoint_every"]),
+    ({"kind": "pretrain", "config": {"task": "hopper", "log_every": 100, "checkpoint_every": 150}},
      ["body", "config", "checkpoint_every"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"lr": "fast"}}},
      ["body", "config", "algo_config"]),

@@ -117,3 +117,25 @@ def test_a_representation_for_an_algorithm_without_one_is_refused(monkeypatch):
     with pytest.raises(ConfigError) as error:
         validate_config("imitate", {"algo": "plain", "task": "hopper", "representation": "/r"})
     assert error.value.errors[0]["loc"] == ["config", "representation"]
+
+
+def test_the_metrics_follower_reads_a_resumed_commands_rewritten_file(tmp_path):
+    from app.runners import JsonlFollower
+    from reprdice.training.sinks import JsonlSink, MemorySink
+
+    path, forwarded = tmp_path / "metrics.jsonl", MemorySink()
+    follower = JsonlFollower(path, forwarded)
+    first = JsonlSink(path)
+    for step in (10, 20, 30):
+        first.log(step, {"loss": float(step)})
+    first.close()
+    follower._read()
+    # A command resumed from its checkpoint at step 20 drops the record of 30 and logs on;
+    # its new file is read from the start, not from the old file's length.
+    resumed = JsonlSink(path, resume_step=20)
+    for step in (30, 40):
+        resumed.log(step, {"loss": -float(step)})
+    resumed.close()
+    follower._read()
+    assert [(r["step"], r["loss"]) for r in forwarded.records] == [
+        (10, 10.0), (20, 20.0), (30, 30.0), (10, 10.0), (20, 20.0), (30, -30.0), (40, -40.0)]

@@ -54,6 +54,12 @@ def test_pretrain_then_train_reprdice_reusing_the_artifact(files, capsys):
     assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
                  "--steps", "2", "--out", artifact, "--quiet"]) == 2
     assert "already holds a representation" in capsys.readouterr().err
+    assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
+                 "--steps", "20", "--log-every", "10", "--checkpoint-every", "15",
+                 "--out", f"{files['tmp']}/rep2", "--quiet"]) == 2
+    error = capsys.readouterr().err
+    assert "--checkpoint-every (15) must be a multiple of --log-every (10)" in error
+    assert "Traceback" not in error and not Path(files["tmp"], "rep2").exists()
 
 
 @pytest.mark.parametrize("algo", ["valuedice", "demodice", "dwbc"])

@@ -14,11 +14,12 @@ import torch
 
 from algo_support import linear_system_episodes, tiny_data
 from reprdice.algos.base import ImitationData
-from reprdice.algos.representation import (META_FILE, WEIGHTS_FILE, Representation,
-                                           RepresentationConfig, make_learner, pretrain,
+from reprdice.algos.representation import (CHECKPOINT_FILE, META_FILE, WEIGHTS_FILE,
+                                           Representation, RepresentationConfig,
+                                           interrupted_step, make_learner, pretrain,
                                            representation_loss)
 from reprdice.nets import DynamicsRepresentation, PositiveFeatures
-from reprdice.training.sinks import MemorySink
+from reprdice.training.sinks import JsonlSink, MemorySink
 
 
 def test_loss_with_separate_negatives_matches_hand_computation():
@@ -157,3 +158,63 @@ def test_loading_a_diverged_representation_warns(tmp_path):
     with pytest.warns(UserWarning, match="diverged"):
         loaded = Representation.load(tmp_path / "diverged")
     assert loaded.feature_dim == 8
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def test_interrupted_pretraining_resumes_to_the_same_artifact_and_metrics(tmp_path):
+    data = tiny_data()
+    config = RepresentationConfig(feature_dim=16, hidden=(32, 32), batch_size=32, steps=60,
+                                  holdout_fraction=0.1, negatives="all")
+
+    def run(out, resume_step=None, stop_at=None):
+        def on_step(step):
+            if step == stop_at:
+                raise _Interrupted
+        sink = JsonlSink(out / "metrics.jsonl", resume_step=resume_step)
+        try:
+            return pretrain(data, config, seed=4, sink=sink, out=out, log_every=10,
+                            eval_every=30, checkpoint_every=20, on_step=on_step)
+        finally:
+            sink.close()
+
+    whole = run(tmp_path / "whole")
+    assert not (tmp_path / "whole" / CHECKPOINT_FILE).exists()
+    cut = tmp_path / "cut"
+    with pytest.raises(_Interrupted):
+        run(cut, stop_at=50)  # after the checkpoint at 40 and the records of 50
+    assert interrupted_step(cut) == 40 and not (cut / META_FILE).exists()
+    assert interrupted_step(tmp_path / "whole") is None
+
+    resumed = run(cut, resume_step=interrupted_step(cut))
+    assert not (cut / CHECKPOINT_FILE).exists()
+    for name, tensor in whole.nets.state_dict().items():
+        assert torch.equal(tensor, resumed.nets.state_dict()[name]), name
+    assert resumed.diagnostics == whole.diagnostics
+
+    def records(out):
+        return [{k: v for k, v in json.loads(line).items() if k != "wall_time_s"}
+                for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert records(cut) == records(tmp_path / "whole")
+    assert [r["step"] for r in records(cut) if "repr/loss" in r] == [10, 20, 30, 40, 50, 60]
+    assert Representation.load(cut).provenance["wall_time_s"] > 0
+
+
+def test_a_checkpoint_of_another_pretraining_is_refused(tmp_path):
+    data = tiny_data()
+    config = RepresentationConfig(feature_dim=16, hidden=(32, 32), batch_size=32, steps=40,
+                                  negatives="all")
+
+    def stop(step):
+        if step == 25:
+            raise _Interrupted
+    with pytest.raises(_Interrupted):
+        pretrain(data, config, seed=0, out=tmp_path, log_every=10, checkpoint_every=20,
+                 on_step=stop)
+    with pytest.raises(ValueError, match="interrupted pre-training of other data or settings"):
+        pretrain(data, config, seed=1, out=tmp_path, log_every=10, checkpoint_every=20)
+    assert interrupted_step(tmp_path) == 20  # the refused call left the checkpoint alone
+    with pytest.raises(ValueError, match="multiple of log_every"):
+        pretrain(data, config, out=tmp_path / "other", log_every=10, checkpoint_every=15)

@@ -34,6 +34,8 @@ A trained representation is saved as an artifact directory (:class:`Representati
 ``weights.pt`` (tensors only) and ``representation.json`` (format, k, network sizes, the
 normaliser, the config, data provenance, diagnostics, and the sha256 of the weights).
 Each file is written atomically and the JSON last, so a directory with a JSON is complete.
+While :func:`pretrain` runs, the directory holds its ``checkpoint.pt``, from which an
+interrupted pre-training resumes.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ from reprdice.nets import DynamicsRepresentation, autocast, check_precision, flu
 
 ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
+CHECKPOINT_FILE = "checkpoint.pt"  # of an interrupted pre-training (pretrain(out=...))
 NEGATIVE_SOURCES = ("expert", "all")
 # |held-out loss| beyond which a saved representation is reported as diverged on load. Healthy
 # ones measured here: -41 to -144 (MuJoCo, k = 256-1024); diverged ones: -2.3e11 (HalfCheetah
@@ -341,45 +344,89 @@ def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
     return RepresentationLearner(config, everything, negatives, reuse, seed, torch.device(device))
 
 
+def interrupted_step(out: str | Path) -> int | None:
+    """The update at which an interrupted :func:`pretrain` into ``out`` left its checkpoint,
+    or None: what a caller passes as the metric file's ``resume_step``."""
+    path = Path(out) / CHECKPOINT_FILE
+    if not path.exists():
+        return None
+    return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
+
+
+def _fingerprint(data: ImitationData, config: RepresentationConfig, seed: int) -> dict[str, Any]:
+    # What must be equal for a checkpoint to belong to this pre-training.
+    return json.loads(json.dumps({"config": asdict(config), "seed": seed, "task": data.task,
+                                  "provenance": data.provenance}, default=str))
+
+
 def pretrain(data: ImitationData, config: RepresentationConfig, seed: int = 0,
              device: torch.device | str = "cpu", sink: Any | None = None,
              out: str | Path | None = None, log_every: int = 1000, eval_every: int = 5000,
-             on_step: Callable[[int], None] | None = None) -> Representation:
+             on_step: Callable[[int], None] | None = None,
+             checkpoint_every: int = 10_000) -> Representation:
     """Pre-train phi, mu on ``data`` for ``config.steps`` updates; write the artifact to ``out``.
 
     ``sink`` (a :class:`reprdice.training.sinks.MetricSink`) receives training metrics
     averaged over ``log_every`` updates and the held-out diagnostics every ``eval_every``
     updates and at the end. Tensors become floats only at those points.
+
+    With ``out``, the learner is checkpointed to ``out/checkpoint.pt`` every
+    ``checkpoint_every`` updates (a multiple of ``log_every``, so no partial average is
+    lost), and a call that finds a checkpoint of the same config, data and seed resumes
+    from it: the artifact and the metrics logged after the checkpoint are the same as an
+    uninterrupted run's (open the sink with ``resume_step=interrupted_step(out)``). A
+    checkpoint of another pre-training is refused with a ValueError. The checkpoint is
+    removed once the artifact is written.
     """
+    if checkpoint_every < 1 or checkpoint_every % log_every:
+        raise ValueError(f"checkpoint_every ({checkpoint_every}) must be a positive multiple "
+                         f"of log_every ({log_every})")
     flush_denormals()
     learner = make_learner(data, config, seed, device)
+    checkpoint = Path(out) / CHECKPOINT_FILE if out is not None else None
+    fingerprint = _fingerprint(data, config, seed)
+    start_step, wall_before, diagnostics = 0, 0.0, {}
+    if checkpoint is not None and checkpoint.exists():
+        state = torch.load(checkpoint, map_location=learner.device, weights_only=False)
+        if state["fingerprint"] != fingerprint:
+            raise ValueError(f"{out} holds an interrupted pre-training of other data or "
+                             "settings; choose another output directory or delete it")
+        learner.load_state_dict(state["learner"])
+        start_step, wall_before = int(state["step"]), float(state["wall_time_s"])
+        diagnostics = dict(state["diagnostics"])
     started = time.perf_counter()
     sums: dict[str, torch.Tensor] = {}
     count = 0
-    diagnostics: dict[str, float] = {}
-    for step in range(1, config.steps + 1):
+    for step in range(start_step + 1, config.steps + 1):
         for key, value in learner.update(learner.next_batch()).items():
             sums[key] = sums[key] + value if key in sums else value.clone()
         count += 1
         last = step == config.steps
+        wall = wall_before + time.perf_counter() - started
         if sink is not None and (step % log_every == 0 or last):
             record = {k: float(v) / count for k, v in sums.items()}
-            record["wall_time_s"] = time.perf_counter() - started
+            record["wall_time_s"] = wall
             sink.log(step, record)
+        if step % log_every == 0 or last:
             sums, count = {}, 0
         if (eval_every and step % eval_every == 0) or last:
             diagnostics = {k: float(v) for k, v in learner.diagnostics().items()}
             if sink is not None and diagnostics:
                 sink.log(step, diagnostics)
+        if checkpoint is not None and step % checkpoint_every == 0 and not last:
+            state = {"learner": learner.state_dict(), "step": step, "wall_time_s": wall,
+                     "diagnostics": diagnostics, "fingerprint": fingerprint}
+            atomic_write(checkpoint, lambda p: torch.save(state, p))
         if on_step is not None:
             on_step(step)
     provenance = {**data.provenance, "task": data.task, "seed": seed, "steps": config.steps,
                   "transitions": int(len(learner.sampler)), "negatives": config.negatives,
-                  "wall_time_s": time.perf_counter() - started}
+                  "wall_time_s": wall_before + time.perf_counter() - started}
     for parameter in learner.nets.parameters():
         parameter.requires_grad_(False)
     representation = Representation(learner.nets.eval(), learner.normalizer, config,
                                     provenance, diagnostics)
     if out is not None:
         representation.save(out)
+        checkpoint.unlink(missing_ok=True)
     return representation

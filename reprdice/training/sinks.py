@@ -13,6 +13,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Protocol, TextIO
 
+from reprdice.data.io import atomic_write
+
 
 class MetricSink(Protocol):
     def log(self, step: int, metrics: Mapping[str, float]) -> None: ...
@@ -38,7 +40,9 @@ class JsonlSink:
         if resume_step is not None and self.path.exists():
             kept = [line for line in self.path.read_text().splitlines()
                     if line.strip() and json.loads(line)["step"] <= resume_step]
-            self.path.write_text("".join(line + "\n" for line in kept))
+            # A new file in place of the old, never a half-rewritten one; a reader that
+            # follows the file sees it replaced.
+            atomic_write(self.path, lambda p: p.write_text("".join(line + "\n" for line in kept)))
         elif resume_step is None:
             self.path.write_text("")
         self._file: TextIO = self.path.open("a")
