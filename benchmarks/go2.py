@@ -26,7 +26,7 @@ metrics, run times, the command line), ``table.md`` (the printed table) and one 
 chart per metric in ``plots/``, plus a playback rollout of each method (``rollouts/``).
 
 Calls into one ``--out`` accumulate. A finished run in ``runs/`` is reused; one made with
-other settings (updates, data, ``--reprdice-set``) stops the call before anything runs.
+other settings (updates, data, ``--reprdice-set``, ``--valuedice-set``) stops the call before anything runs.
 The episodes of earlier calls are merged seed by seed with this call's, which re-evaluates
 only the methods, tasks and seeds it is given, so ``--seeds 3 4`` adds two seeds to a table
 of seeds 0-2. Results of another setting (``--steps``, ``--episodes``, data sizes) are
@@ -89,6 +89,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--reprdice-set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a ReprValueDICE config field (repeatable), e.g. "
                              "normalizer=representation")
+    parser.add_argument("--valuedice-set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a ValueDICE config field (repeatable), e.g. "
+                             "gradient_penalty_target=0")
     parser.add_argument("--max-episode-steps", type=int, default=None,
                         help="shorten episodes (data and evaluation), for quick checks")
     parser.add_argument("--out", type=Path, default=None,
@@ -106,6 +109,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         make_config("reprdice", args.reprdice_overrides)
     except ValueError as error:
         parser.error(f"--reprdice-set: {error}")
+    try:
+        args.valuedice_overrides = parse_sets(args.valuedice_set)
+        make_config("valuedice", args.valuedice_overrides)
+    except ValueError as error:
+        parser.error(f"--valuedice-set: {error}")
     if args.quick:
         args.tasks, args.seeds, args.steps, args.episodes = ["go2-walk"], [0], 200, 2
         args.expert_episodes, args.aux_episodes, args.max_episode_steps = 2, 4, 100
@@ -168,7 +176,8 @@ def run_config(method: str, task: str, seed: int, data: tuple[Path, Path],
         eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
         checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),
         env_options=_options(REAL, args),
-        algo_config=args.reprdice_overrides if method == "reprdice" else {})
+        algo_config={"reprdice": args.reprdice_overrides,
+                     "valuedice": args.valuedice_overrides}.get(method, {}))
 
 
 RUN_FIELDS = ("algo", "task", "seed", "steps", "expert_episodes", "expert_dataset",
@@ -322,7 +331,10 @@ def result_setting(args: argparse.Namespace) -> dict[str, Any]:
             "expert_episodes": args.expert_episodes, "aux_episodes": args.aux_episodes,
             "max_episode_steps": args.max_episode_steps,
             "representation": None if args.representation is None else str(args.representation),
-            "reprdice_overrides": {k: str(v) for k, v in args.reprdice_overrides.items()}}
+            "reprdice_overrides": {k: str(v) for k, v in args.reprdice_overrides.items()},
+            # only when given, so that results written before the option still merge
+            **({"valuedice_overrides": {k: str(v) for k, v in args.valuedice_overrides.items()}}
+               if args.valuedice_overrides else {})}
 
 
 PerSeed = dict[str, dict[str, dict[int, list[dict[str, float]]]]]

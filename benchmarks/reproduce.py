@@ -310,7 +310,9 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # BC had no weight decay
     "weight_decay": lambda saved: 0.0,
     # the DICE actors' learning rate was constant
-    "actor_lr_decay_steps": lambda saved: 0}
+    "actor_lr_decay_steps": lambda saved: 0,
+    # the DICE gradient penalty pulled input-gradient norms towards 1
+    "gradient_penalty_target": lambda saved: 1.0}
 
 
 def stale_fields(run: Path) -> list[str]:

@@ -324,6 +324,50 @@ def test_expert_normalizer_gives_the_imitation_networks_expert_statistics_and_sa
         ReprValueDICEConfig(normalizer="dataset")
 
 
+def test_gradient_penalty_towards_other_norms_matches_hand_computation():
+    weights = torch.tensor([3.0, 4.0], requires_grad=True)
+    points = torch.randn(6, 2)
+    zero_centred = gradient_penalty(lambda x: x @ weights, points, target_norm=0.0)
+    assert zero_centred.item() == pytest.approx(25.0, rel=1e-5)  # ||(3, 4)||^2
+    (grad,) = torch.autograd.grad(zero_centred, weights)
+    torch.testing.assert_close(grad, 2 * weights.detach())
+    half = gradient_penalty(lambda x: x @ weights, points, target_norm=0.5)
+    assert half.item() == pytest.approx(4.5 ** 2, rel=1e-5)
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_dice_learners_pass_their_penalty_target(name, monkeypatch):
+    from reprdice.algos import dice, repr_valuedice
+
+    module = repr_valuedice if name == "reprdice" else dice
+    original, seen = dice.gradient_norm_penalty, []
+
+    def spy(gradient, target_norm=1.0):
+        value = original(gradient, target_norm)
+        seen.append((target_norm, gradient.detach().pow(2).sum(-1).mean().item(), value.item()))
+        return value
+    monkeypatch.setattr(module, "gradient_norm_penalty", spy)
+
+    def make(**overrides):
+        if name == "reprdice":
+            return _repr_learner(**overrides)
+        return build("valuedice", tiny_data(auxiliary=False), **overrides)
+
+    with pytest.raises(ValueError, match="gradient_penalty_target must be >= 0"):
+        make(gradient_penalty_target=-1.0)
+    for target in (1.0, 0.0):
+        learner = make(gradient_penalty_target=target)
+        metrics = learner.update(learner.next_batch())
+        used, squared_norm, value = seen[-1]
+        assert used == target
+        assert metrics[f"{'reprvaluedice' if name == 'reprdice' else 'valuedice'}/gradient_penalty"
+                       ].item() == pytest.approx(value)
+        if target == 0.0:  # zero-centred: the mean squared input-gradient norm
+            assert value == pytest.approx(squared_norm, rel=1e-5)
+        else:
+            assert value != pytest.approx(squared_norm, rel=1e-3)
+
+
 def test_decayed_actor_lr_follows_a_half_cosine_to_zero():
     from reprdice.algos.dice import decayed_lr
 

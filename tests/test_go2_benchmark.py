@@ -65,6 +65,13 @@ def test_reprdice_overrides_are_checked_before_anything_runs(capsys):
         with pytest.raises(SystemExit):
             module.parse_args(["--reprdice-set", bad])
         assert reason in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        module.parse_args(["--valuedice-set", "gradient_penalty_target=-1"])
+    assert "--valuedice-set: gradient_penalty_target must be >= 0" in capsys.readouterr().err
+    # The results' setting names ValueDICE's overrides (only when given: older files merge).
+    args = module.parse_args(["--valuedice-set", "gradient_penalty_target=0"])
+    assert module.result_setting(args)["valuedice_overrides"] == {"gradient_penalty_target": "0"}
+    assert "valuedice_overrides" not in module.result_setting(module.parse_args([]))
 
 
 def test_falls_are_reported_seed_by_seed():

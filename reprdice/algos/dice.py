@@ -42,6 +42,11 @@ def check_decay_steps(decay_steps: int) -> None:
         raise ValueError(f"actor_lr_decay_steps must be >= 0 (0: constant), got {decay_steps}")
 
 
+def check_penalty_target(target_norm: float) -> None:
+    if not target_norm >= 0:
+        raise ValueError(f"gradient_penalty_target must be >= 0, got {target_norm}")
+
+
 def decayed_lr(base_lr: float, update: int, decay_steps: int) -> float:
     """The actor's learning rate at ``update`` (counted from 0): ``base_lr`` when
     ``decay_steps`` is 0, else ``base_lr`` falling along a half cosine to 0 at update
@@ -172,8 +177,8 @@ def input_gradient(function: Callable[[torch.Tensor], torch.Tensor],
 
 def gradient_norm_penalty(gradient: torch.Tensor, target_norm: float | None = 1.0) -> torch.Tensor:
     """mean (||g|| - target)^2 over rows of input gradients g, or mean ||g||^2 when
-    ``target_norm`` is None."""
-    if target_norm is None:
+    ``target_norm`` is None or 0 (the same value, without the norm's kink at g = 0)."""
+    if not target_norm:
         return (gradient + GRAD_EPS).pow(2).sum(-1).mean()
     return ((gradient + GRAD_EPS).norm(dim=-1) - target_norm).pow(2).mean()
 

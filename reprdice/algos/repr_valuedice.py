@@ -64,9 +64,9 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_initial_states, dice_objective,
-                                 gradient_norm_penalty, input_gradient, interpolate,
-                                 minmax_step, relu_mlp_input_gradient, schedule_lr)
+from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
+                                 dice_objective, gradient_norm_penalty, input_gradient,
+                                 interpolate, minmax_step, relu_mlp_input_gradient, schedule_lr)
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -97,6 +97,10 @@ class ReprValueDICEConfig:
     (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty."""
+    gradient_penalty_target: float = 1.0
+    """Input-gradient norm the penalty pulls towards: 1, (||g|| - 1)^2, is the reference's
+    (WGAN-GP); 0 penalises ||g||^2 (zero-centred, the form that lets a GAN-like min-max
+    converge to its equilibrium, Mescheder, Geiger and Nowozin 2018)."""
     penalize_features: bool = True
     """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
     penalises f_xi alone, as the authors' code does."""
@@ -142,6 +146,7 @@ class ReprValueDICEConfig:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
         check_decay_steps(self.actor_lr_decay_steps)
+        check_penalty_target(self.gradient_penalty_target)
         if self.normalizer not in NORMALIZERS:
             raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
                              f"got {self.normalizer!r}")
@@ -300,7 +305,7 @@ class ReprValueDICE:
                 omega_scaled = self.omega * phi_head.scale
                 gradient = gradient + relu_mlp_input_gradient(
                     phi_head.body, points.detach(), lambda z: torch.sigmoid(z) * omega_scaled)
-            penalty = gradient_norm_penalty(gradient.float())
+            penalty = gradient_norm_penalty(gradient.float(), c.gradient_penalty_target)
             orthogonal = orthogonal_regularization(self.actor).float()
         # phi at the policy's pairs is only ever multiplied by omega: fold phi's 1/sqrt(k)
         # into omega and split the (2B,) product, not the (2B, k) features.

@@ -39,8 +39,9 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_initial_states, dice_objective,
-                                 gradient_penalty, interpolate, minmax_step, schedule_lr)
+from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
+                                 dice_objective, gradient_penalty, interpolate, minmax_step,
+                                 schedule_lr)
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
@@ -65,6 +66,10 @@ class ValueDICEConfig:
     (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty on Q."""
+    gradient_penalty_target: float = 1.0
+    """Input-gradient norm the penalty pulls towards: 1, (||g|| - 1)^2, is the reference's
+    (WGAN-GP); 0 penalises ||g||^2 (zero-centred, the form that lets a GAN-like min-max
+    converge to its equilibrium, Mescheder, Geiger and Nowozin 2018)."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
     reference_actor: bool = True
@@ -85,6 +90,7 @@ class ValueDICEConfig:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
         check_decay_steps(self.actor_lr_decay_steps)
+        check_penalty_target(self.gradient_penalty_target)
 
 
 def q_network(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> torch.nn.Sequential:
@@ -155,7 +161,7 @@ class ValueDICE:
                 other, other_next = pairs[0][order], pairs[1].detach()[order]
             points = torch.cat([interpolate(pairs[0], other, self.noise),
                                 interpolate(pairs[1].detach(), other_next, self.noise)])
-            penalty = gradient_penalty(self.q, points).float()
+            penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
             orthogonal = orthogonal_regularization(self.actor).float()
         q_replay = q_values[3:] if replay is not None else (None, None)
         objective, metrics = dice_objective(*q_values[:3], c.gamma, *q_replay,
