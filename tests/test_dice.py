@@ -139,6 +139,13 @@ def _repr_learner(**overrides) -> ReprValueDICE:
                          device=torch.device("cpu"), representation_source="memory")
 
 
+def _dice_learner(name: str, **overrides):
+    """A tiny ValueDICE or ReprValueDICE learner on expert data only."""
+    if name == "reprdice":
+        return _repr_learner(**overrides)
+    return build("valuedice", tiny_data(auxiliary=False), **overrides)
+
+
 @pytest.mark.parametrize("initial_states", ["states", "next_states"])
 def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states):
     # omega = 0 and a fixed theta: phi^T omega adds nothing, the log term does not depend on
@@ -348,15 +355,10 @@ def test_dice_learners_pass_their_penalty_target(name, monkeypatch):
         return value
     monkeypatch.setattr(module, "gradient_norm_penalty", spy)
 
-    def make(**overrides):
-        if name == "reprdice":
-            return _repr_learner(**overrides)
-        return build("valuedice", tiny_data(auxiliary=False), **overrides)
-
     with pytest.raises(ValueError, match="gradient_penalty_target must be >= 0"):
-        make(gradient_penalty_target=-1.0)
+        _dice_learner(name, gradient_penalty_target=-1.0)
     for target in (1.0, 0.0):
-        learner = make(gradient_penalty_target=target)
+        learner = _dice_learner(name, gradient_penalty_target=target)
         metrics = learner.update(learner.next_batch())
         used, squared_norm, value = seen[-1]
         assert used == target
@@ -380,14 +382,9 @@ def test_decayed_actor_lr_follows_a_half_cosine_to_zero():
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_decayed_actor_lr_reaches_zero_and_survives_a_checkpoint(name):
-    def make(**overrides):
-        if name == "reprdice":
-            return _repr_learner(**overrides)
-        return build("valuedice", tiny_data(auxiliary=False), **overrides)
-
     with pytest.raises(ValueError, match="actor_lr_decay_steps must be >= 0"):
-        make(actor_lr_decay_steps=-1)
-    learner = make(actor_lr=1e-3, actor_lr_decay_steps=4)
+        _dice_learner(name, actor_lr_decay_steps=-1)
+    learner = _dice_learner(name, actor_lr=1e-3, actor_lr_decay_steps=4)
     lrs = []
     for _ in range(6):
         learner.update(learner.next_batch())
@@ -398,15 +395,15 @@ def test_decayed_actor_lr_reaches_zero_and_survives_a_checkpoint(name):
     learner.update(learner.next_batch())  # at lr 0 the actor no longer moves
     assert all(torch.equal(a, b) for a, b in zip(frozen, learner.actor.parameters()))
     # A resumed learner continues the schedule where it stopped, not from its start.
-    resumed = make(actor_lr=1e-3, actor_lr_decay_steps=10)
-    state = make(actor_lr=1e-3, actor_lr_decay_steps=10)
+    resumed = _dice_learner(name, actor_lr=1e-3, actor_lr_decay_steps=10)
+    state = _dice_learner(name, actor_lr=1e-3, actor_lr_decay_steps=10)
     for _ in range(5):
         state.update(state.next_batch())
     resumed.load_state_dict(state.state_dict())
     resumed.update(resumed.next_batch())
     assert resumed.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.5e-3)
     # The default keeps the reference's constant step.
-    constant = make()
+    constant = _dice_learner(name)
     for _ in range(3):
         constant.update(constant.next_batch())
     assert constant.actor_optimizer.param_groups[0]["lr"] == 1e-5
