@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from reprdice.rollouts import Rollout, record_rollout
+from reprdice.training.loop import INLINE_REPRESENTATION
 from reprdice.training.sinks import MetricSink
 
 SOURCES = ("expert", "auxiliary", "policy")
@@ -101,8 +102,11 @@ def _data_sources(policy_source: str) -> tuple[str | None, list[str], str | None
     if not config_path.is_file():
         return None, [], None, None
     run = json.loads(config_path.read_text()).get("run", {})
+    representation = run.get("representation")
+    if representation is None and (Path(policy_source) / INLINE_REPRESENTATION).is_dir():
+        representation = str(Path(policy_source) / INLINE_REPRESENTATION)  # pre-trained inline
     return run.get("expert_dataset"), list(run.get("aux_datasets") or []), \
-        run.get("representation"), run.get("task")
+        representation, run.get("task")
 
 
 def _sample_dataset(path: str, count: int, seed: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -139,3 +139,18 @@ def test_the_metrics_follower_reads_a_resumed_commands_rewritten_file(tmp_path):
     follower._read()
     assert [(r["step"], r["loss"]) for r in forwarded.records] == [
         (10, 10.0), (20, 20.0), (30, 30.0), (10, 10.0), (20, 20.0), (30, -30.0), (40, -40.0)]
+
+
+def test_a_runs_own_inline_representation_is_its_feature_source(tmp_path):
+    from app.rendering import _data_sources
+
+    run = {"expert_dataset": "e.npz", "aux_datasets": ["m.npz"], "representation": None,
+           "task": "hopper"}
+    (tmp_path / "config.json").write_text(json.dumps({"run": run}))
+    assert _data_sources(str(tmp_path))[2] is None
+    (tmp_path / "representation").mkdir()  # what a run that pre-trained inline leaves
+    assert _data_sources(str(tmp_path)) == ("e.npz", ["m.npz"], str(tmp_path / "representation"),
+                                             "hopper")
+    run["representation"] = "/elsewhere/rep"  # an artifact the run reused comes first
+    (tmp_path / "config.json").write_text(json.dumps({"run": run}))
+    assert _data_sources(str(tmp_path))[2] == "/elsewhere/rep"

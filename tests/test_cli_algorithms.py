@@ -70,6 +70,36 @@ def test_every_algorithm_trains_from_the_cli_with_auxiliary_data(files, algo, ca
     assert {"return_mean", "normalized_score", "steps", "wall_time_s"} <= set(summary)
 
 
+def test_a_representation_pretrained_inline_is_saved_with_the_run_and_reusable(files):
+    import torch
+
+    from reprdice.algos.representation import Representation
+
+    run, tiny = f"{files['tmp']}/inline", ["--set", "actor_hidden=32,32", "--set", "f_hidden=32,32"]
+    inline = ["--set", "repr_feature_dim=16", "--set", "repr_hidden=32,32", "--set",
+              "repr_steps=20", "--set", "repr_batch_size=32", "--set", "repr_negatives=all"]
+    assert _train(files, "reprdice", run, "--aux-dataset", files["aux"], *tiny, *inline) == 0
+    summary = json.loads(Path(run, "summary.json").read_text())
+    assert summary["representation"] == f"{run}/representation"
+    saved = Representation.load(summary["representation"])
+    assert saved.feature_dim == 16 and saved.provenance["steps"] == 20
+    assert saved.provenance["aux_datasets"] == [files["aux"]]
+    # The run's own phi and mu: pre-training again from the run's config (same seed, same
+    # data) gives tensors equal to the saved ones.
+    from reprdice.training import RunConfig
+    from reprdice.training.loop import build_learner
+    config = json.loads(Path(run, "config.json").read_text())["run"]
+    learner, _, _ = build_learner(RunConfig(**{**config, "out": f"{files['tmp']}/copy"}))
+    original = learner.inline_representation()
+    for name, tensor in original.nets.state_dict().items():
+        assert torch.equal(tensor, saved.nets.state_dict()[name]), name
+    # ... and a later run reuses it like any artifact.
+    assert _train(files, "reprdice", f"{files['tmp']}/reuse", "--representation",
+                  summary["representation"], *tiny) == 0
+    # A run that reuses an artifact saves no copy of it.
+    assert not Path(files["tmp"], "reuse", "representation").exists()
+
+
 def test_mistakes_end_in_one_line(files, capsys):
     assert _train(files, "bc", f"{files['tmp']}/a", "--representation", "somewhere") == 2
     assert "does not use a pre-trained representation" in capsys.readouterr().err

@@ -40,7 +40,8 @@ applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, Val
   no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
-  restores it from its checkpoint instead of training it again.
+  restores it from its checkpoint instead of training it again; a finished run saves it as
+  an artifact of its own (``RUN/representation``), reusable like any other.
 - The actor and f_xi see states normalised by the expert data's statistics, as ValueDICE's
   and BC's do (``normalizer="representation"``: by the representation's, those of all its
   pre-training data); phi and mu are re-based to those inputs, so either way they compute
@@ -338,6 +339,14 @@ class ReprValueDICE:
 
     def policy(self) -> ActorPolicy:
         return ActorPolicy(self.actor, self.normalizer, absorbing=True, device=self.device)
+
+    def inline_representation(self) -> Representation | None:
+        """The representation this learner pre-trained itself, or None when it reuses an
+        artifact; the training loop saves it with the run (``representation/``)."""
+        if self.representation_source is not None:
+            return None
+        self._ensure_representation()
+        return self.representation
 
     def state_dict(self) -> dict[str, Any]:
         self._ensure_representation()

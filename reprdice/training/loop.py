@@ -6,6 +6,8 @@ A run directory holds::
     metrics.jsonl   one JSON object a line: {"step": ..., <metric>: ...}
     checkpoint.pt   latest checkpoint: learner state, step, wall time (atomic writes)
     policy.pt       the final policy (reprdice policy file)
+    representation/ ReprValueDICE's representation when the run pre-trained it itself (an
+                    artifact like ``reprdice pretrain``'s)
     summary.json    final evaluation: return_mean, return_std, normalized_score, steps,
                     action_mse_demos and action_mse_held_out, ...
 
@@ -37,6 +39,9 @@ from reprdice.data.io import atomic_write
 from reprdice.evaluate import action_error, evaluate
 from reprdice.nets import default_device, flush_denormals
 from reprdice.training.sinks import JsonlSink, MetricSink, MultiSink
+
+INLINE_REPRESENTATION = "representation"
+"""The folder of a run directory that holds the representation the run pre-trained itself."""
 
 
 class RunError(ValueError):
@@ -237,6 +242,11 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
         return {"finished": False, "steps": end_step}
     policy = learner.policy()
     policy.save(out / "policy.pt", extra={"task": config.task, "algo": config.algo})
+    inline = getattr(learner, "inline_representation", None)
+    representation = inline() if inline is not None else None
+    if representation is not None:
+        # Pre-trained inside this run: keep it as an artifact, for reuse and for inspection.
+        representation.save(out / INLINE_REPRESENTATION)
     assert last_eval is not None
     summary = {
         "algo": config.algo, "task": config.task, "seed": config.seed,
@@ -246,6 +256,8 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
         "eval_episodes": last_eval.episodes, "returns": last_eval.returns,
         "steps": config.steps, "wall_time_s": wall, "finished": True,
     }
+    if representation is not None:
+        summary["representation"] = str(out / INLINE_REPRESENTATION)
     if last_eval.metrics is not None:
         summary["metrics"] = last_eval.metrics
     if last_action_errors:
