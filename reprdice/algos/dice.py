@@ -43,6 +43,16 @@ def check_decay_steps(decay_steps: int) -> None:
 
 
 def check_penalty_target(target_norm: float) -> None:
+    """The DICE gradient penalty's target norm: 1 gives (||g|| - 1)^2, the reference's
+    (WGAN-GP); 0 gives ||g||^2, zero-centred, the form that lets a GAN-like min-max converge
+    to its equilibrium (Mescheder, Geiger and Nowozin 2018), where the optimal Q is flat.
+
+    Measured at 0 (benchmarks/results/2026-12-14/session10.md): small-budget Hopper, 3
+    seeds, the DICE actors fit the expert worse (held-out action MSE ValueDICE 0.0195,
+    ReprValueDICE 0.0234, against 0.0133 and 0.0144 at 1); ValueDICE on go2-trot (30k
+    updates, seed 0) stops falling (0.15 falls per episode, against 0.95) because it stands
+    instead of trotting (foot air time 1.5%, stock 34%). So the default stays 1.
+    """
     if not target_norm >= 0:
         raise ValueError(f"gradient_penalty_target must be >= 0, got {target_norm}")
 

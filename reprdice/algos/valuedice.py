@@ -67,14 +67,8 @@ class ValueDICEConfig:
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty on Q."""
     gradient_penalty_target: float = 1.0
-    """Input-gradient norm the penalty pulls towards: 1, (||g|| - 1)^2, is the reference's
-    (WGAN-GP); 0 penalises ||g||^2 (zero-centred, the form that lets a GAN-like min-max
-    converge to its equilibrium, Mescheder, Geiger and Nowozin 2018). Measured at 0
-    (benchmarks/results/2026-12-14/session10.md): small-budget Hopper, 3 seeds, the DICE
-    actors fit the expert worse (held-out action MSE ValueDICE 0.0195, ReprValueDICE 0.0234,
-    against 0.0133 and 0.0144 at 1); ValueDICE on go2-trot (30k updates, seed 0) stops
-    falling (0.15 falls per episode, against 0.95) because it stands instead of trotting
-    (foot air time 1.5%, stock 34%). So the default stays the reference's 1."""
+    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP) or 0
+    (zero-centred); see :func:`reprdice.algos.dice.check_penalty_target`."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
     reference_actor: bool = True
