@@ -26,10 +26,10 @@ metrics, run times, the command line), ``table.md`` (the printed table) and one 
 chart per metric in ``plots/``, plus a playback rollout of each method (``rollouts/``).
 
 Calls into one ``--out`` accumulate. A finished run in ``runs/`` is reused; one made with
-other settings (updates, data, ``--reprdice-set``, ``--valuedice-set``) stops the call before anything runs.
-The episodes of earlier calls are merged seed by seed with this call's, which re-evaluates
-only the methods, tasks and seeds it is given, so ``--seeds 3 4`` adds two seeds to a table
-of seeds 0-2. Results of another setting (``--steps``, ``--episodes``, data sizes) are
+other settings (updates, data, ``--reprdice-set``, ``--valuedice-set``) stops the call
+before anything runs. The episodes of earlier calls are merged seed by seed with this
+call's, which re-evaluates only the methods, tasks and seeds it is given, so ``--seeds 3 4``
+adds two seeds to a table of seeds 0-2. Results of another setting (``--steps``, ``--episodes``, data sizes) are
 refused: use another ``--out``.
 """
 

@@ -402,19 +402,19 @@ def pretrain(data: ImitationData, config: RepresentationConfig, seed: int = 0,
             sums[key] = sums[key] + value if key in sums else value.clone()
         count += 1
         last = step == config.steps
-        wall = wall_before + time.perf_counter() - started
-        if sink is not None and (step % log_every == 0 or last):
-            record = {k: float(v) / count for k, v in sums.items()}
-            record["wall_time_s"] = wall
-            sink.log(step, record)
         if step % log_every == 0 or last:
+            if sink is not None:
+                record = {k: float(v) / count for k, v in sums.items()}
+                record["wall_time_s"] = wall_before + time.perf_counter() - started
+                sink.log(step, record)
             sums, count = {}, 0
         if (eval_every and step % eval_every == 0) or last:
             diagnostics = {k: float(v) for k, v in learner.diagnostics().items()}
             if sink is not None and diagnostics:
                 sink.log(step, diagnostics)
         if checkpoint is not None and step % checkpoint_every == 0 and not last:
-            state = {"learner": learner.state_dict(), "step": step, "wall_time_s": wall,
+            state = {"learner": learner.state_dict(), "step": step,
+                     "wall_time_s": wall_before + time.perf_counter() - started,
                      "diagnostics": diagnostics, "fingerprint": fingerprint}
             atomic_write(checkpoint, lambda p: torch.save(state, p))
         if on_step is not None:
