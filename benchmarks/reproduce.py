@@ -312,7 +312,9 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # the DICE actors' learning rate was constant
     "actor_lr_decay_steps": lambda saved: 0,
     # the DICE gradient penalty pulled input-gradient norms towards 1
-    "gradient_penalty_target": lambda saved: 1.0}
+    "gradient_penalty_target": lambda saved: 1.0,
+    # the DICE dual and policy stepped simultaneously
+    "update_order": lambda saved: "simultaneous"}
 
 
 def stale_fields(run: Path) -> list[str]:

@@ -4,6 +4,7 @@ ReprValueDICE's log argument whatever its parameters."""
 
 from __future__ import annotations
 
+import io
 import math
 
 import numpy as np
@@ -107,21 +108,25 @@ def _hand_case(learner, q_module_name: str):
     return q_module, torch.optim.SGD(q_module.parameters(), lr=LR), torch.optim.SGD(actor.parameters(), lr=LR)
 
 
-def _check_hand_case_step(q_module, actor):
-    # Dual descends: w <- w - lr (c - e). Policy ascends: b <- b + lr w (1 - c^2).
-    assert q_module.w.item() == pytest.approx(-1.0 - LR * (POLICY_ACTION - EXPERT_ACTION), rel=2e-2)
-    expected_bias = math.atanh(POLICY_ACTION) + LR * (-1.0) * (1 - POLICY_ACTION ** 2)
+def _check_hand_case_step(q_module, actor, alternating: bool = False):
+    # Dual descends: w <- w - lr (c - e). Policy ascends: b <- b + lr w (1 - c^2), with the
+    # w the dual started from (simultaneous) or the w it just stepped to (alternating).
+    w_after = -1.0 - LR * (POLICY_ACTION - EXPERT_ACTION)
+    assert q_module.w.item() == pytest.approx(w_after, rel=2e-2)
+    w_seen = w_after if alternating else -1.0
+    expected_bias = math.atanh(POLICY_ACTION) + LR * w_seen * (1 - POLICY_ACTION ** 2)
     assert actor.mean.bias[0].item() == pytest.approx(expected_bias, rel=2e-2)
     assert actor.mean.bias[0].item() < math.atanh(POLICY_ACTION)  # towards the expert's action
 
 
+@pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
 @pytest.mark.parametrize("initial_states", ["states", "next_states"])
-def test_valuedice_signs_on_a_case_solved_by_hand(initial_states):
+def test_valuedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     learner = build("valuedice", tiny_data(auxiliary=False), orthogonal_reg=0.0,
-                    initial_states=initial_states)
+                    initial_states=initial_states, update_order=update_order)
     q_module, learner.q_optimizer, learner.actor_optimizer = _hand_case(learner, "q")
     run(learner, 1)
-    _check_hand_case_step(q_module, learner.actor)
+    _check_hand_case_step(q_module, learner.actor, alternating=update_order == "alternating")
 
 
 def _representation(feature_dim: int = 8, obs_dim: int = 12) -> Representation:
@@ -146,15 +151,69 @@ def _dice_learner(name: str, **overrides):
     return build("valuedice", tiny_data(auxiliary=False), **overrides)
 
 
+@pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
 @pytest.mark.parametrize("initial_states", ["states", "next_states"])
-def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states):
+def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     # omega = 0 and a fixed theta: phi^T omega adds nothing, the log term does not depend on
     # actions and drops out of dJ/dw (the softmax weights sum to one), so the case is exact.
-    learner = _repr_learner(orthogonal_reg=0.0, initial_states=initial_states)
+    learner = _repr_learner(orthogonal_reg=0.0, initial_states=initial_states,
+                            update_order=update_order)
     q_module, _, learner.actor_optimizer = _hand_case(learner, "f")
     learner.dual_optimizer = torch.optim.SGD([*q_module.parameters()], lr=LR)
     run(learner, 1)
-    _check_hand_case_step(q_module, learner.actor)
+    _check_hand_case_step(q_module, learner.actor, alternating=update_order == "alternating")
+
+
+def _dual_parameters(learner) -> list[torch.Tensor]:
+    params = (list(learner.q.parameters()) if hasattr(learner, "q")
+              else [learner.omega, learner.theta_raw, *learner.f.parameters()])
+    return [p.detach().clone() for p in params]
+
+
+def _dual_optimizer(learner) -> torch.optim.Optimizer:
+    return learner.q_optimizer if hasattr(learner, "q") else learner.dual_optimizer
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_alternating_update_replays_the_actions_and_steps_the_policy_on_the_new_dual(name):
+    with pytest.raises(ValueError, match="update_order must be one of simultaneous, alternating"):
+        _dice_learner(name, update_order="interleaved")
+    learners = {order: _dice_learner(name, update_order=order)
+                for order in ("simultaneous", "alternating")}
+    # The dual's step is the same in both orders: same batch, same action noise.
+    metrics = {order: learner.update(learner.next_batch()) for order, learner in learners.items()}
+    for before, after in zip(*(_dual_parameters(learners[o]) for o in learners)):
+        torch.testing.assert_close(before, after)
+    prefix = "reprvaluedice" if name == "reprdice" else "valuedice"
+    for key in ("dice/objective", f"{prefix}/gradient_penalty", f"{prefix}/dual_loss"):
+        torch.testing.assert_close(metrics["simultaneous"][key], metrics["alternating"][key])
+    # The policy's is not: it reads the updated dual...
+    actors = [list(learners[o].actor.parameters()) for o in learners]
+    assert not all(torch.equal(a, b) for a, b in zip(*actors))
+    # ...and only that: with a dual that cannot move, the two orders are the same update,
+    # so the policy pass replayed the dual pass's actions, and the noise stream goes on as
+    # if it had drawn nothing.
+    frozen = {order: _dice_learner(name, update_order=order) for order in learners}
+    for learner in frozen.values():
+        for group in _dual_optimizer(learner).param_groups:
+            group["lr"] = 0.0
+        run(learner, 3)
+    for a, b in zip(*(f.actor.parameters() for f in frozen.values())):
+        torch.testing.assert_close(a, b)
+    assert torch.equal(*(f.noise.get_state() for f in frozen.values()))
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_alternating_update_is_deterministic_and_resumes(name):
+    first, second = (_dice_learner(name, update_order="alternating") for _ in range(2))
+    assert run(first, 4) == run(second, 4)
+    resumed = _dice_learner(name, update_order="alternating")
+    # Through bytes, as a checkpoint goes: a state dict shares the optimisers' tensors.
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    assert run(resumed, 2) == run(first, 2)
 
 
 def test_reprvaluedice_dual_descends_and_policy_ascends_its_objective():

@@ -14,8 +14,9 @@ ValueDICE code calls the "weighted softmax", and it cannot overflow.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import torch
 from torch import nn
@@ -35,6 +36,20 @@ def check_initial_states(choice: str) -> None:
     expert data differs from its state marginal only at the ends of episodes."""
     if choice not in INITIAL_STATES:
         raise ValueError(f"initial_states must be one of {', '.join(INITIAL_STATES)}, got {choice!r}")
+
+
+UPDATE_ORDERS = ("simultaneous", "alternating")
+
+
+def check_update_order(order: str) -> None:
+    """``simultaneous``: the dual and the policy step on gradients read from one graph (the
+    ValueDICE reference). ``alternating``: the dual steps first; the policy then steps on
+    the objective re-evaluated with the updated dual, at the same sampled actions (the
+    ReprValueDICE paper's Algorithm 1, "alternatively"). Alternating costs a second forward
+    and backward pass of Q and the actor, without the gradient penalty.
+    """
+    if order not in UPDATE_ORDERS:
+        raise ValueError(f"update_order must be one of {', '.join(UPDATE_ORDERS)}, got {order!r}")
 
 
 def check_decay_steps(decay_steps: int) -> None:
@@ -198,6 +213,63 @@ def gradient_penalty(function: Callable[[torch.Tensor], torch.Tensor], points: t
     """mean (||grad_x f(x)|| - 1)^2 at ``points`` (WGAN-GP, as ValueDICE), differentiable in
     f's parameters; ``target_norm=None`` gives mean ||grad_x f(x)||^2 (DemoDICE's nu)."""
     return gradient_norm_penalty(input_gradient(function, points), target_norm)
+
+
+def descend(loss: torch.Tensor, params: Sequence[nn.Parameter],
+            optimizer: torch.optim.Optimizer) -> None:
+    """One optimiser step of ``params`` down ``loss``; no other parameter's gradient is
+    computed or touched."""
+    params = list(params)
+    grads = torch.autograd.grad(loss, params, allow_unused=True)
+    for param, grad in zip(params, grads):
+        param.grad = grad
+    optimizer.step()
+
+
+@contextlib.contextmanager
+def rewound(generator: torch.Generator, state: torch.Tensor) -> Iterator[None]:
+    """Run the block with ``generator`` at an earlier ``state``, then put it back where it
+    was: the block replays draws already made (the alternating update's policy pass redraws
+    its dual pass's action noise) without changing the stream that follows it."""
+    end = generator.get_state()
+    generator.set_state(state)
+    try:
+        yield
+    finally:
+        generator.set_state(end)
+
+
+# losses(dual, policy) -> (J, weighted dual penalty or None, weighted policy penalty, metrics):
+# the DICE objective of one batch, built for the dual's step, the policy's step, or both.
+DiceLosses = Callable[[bool, bool], tuple[torch.Tensor, torch.Tensor | None, torch.Tensor,
+                                          dict[str, torch.Tensor]]]
+
+
+def dice_step(update_order: str, losses: DiceLosses, dual_params: Sequence[nn.Parameter],
+              policy_params: Sequence[nn.Parameter], dual_optimizer: torch.optim.Optimizer,
+              policy_optimizer: torch.optim.Optimizer,
+              generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """One update of a DICE min-max in ``update_order`` (:func:`check_update_order`);
+    returns the metrics of the dual's pass.
+
+    Simultaneous: one pass, :func:`minmax_step`. Alternating: the dual descends
+    J + dual penalty; then ``losses`` runs again with ``generator`` rewound (the same action
+    noise, so the same actions) and the updated dual, and the policy descends
+    -J + policy penalty. The dual pass builds no graph through the policy, the policy pass
+    none for the gradient penalty.
+    """
+    if update_order == "simultaneous":
+        objective, dual_penalty, policy_penalty, metrics = losses(True, True)
+        minmax_step(objective, dual_penalty, policy_penalty, dual_params, policy_params,
+                    dual_optimizer, policy_optimizer)
+        return metrics
+    start = generator.get_state()
+    objective, dual_penalty, _, metrics = losses(True, False)
+    descend(objective + dual_penalty, dual_params, dual_optimizer)
+    with rewound(generator, start):
+        objective, _, policy_penalty, _ = losses(False, True)
+    descend(policy_penalty - objective, policy_params, policy_optimizer)
+    return metrics
 
 
 def minmax_step(objective: torch.Tensor, dual_penalty: torch.Tensor,

@@ -14,6 +14,8 @@ after ValueDICE Sec. 5.2; ``initial_states="next_states"`` takes the batch's exp
 states and reuses a', see :func:`reprdice.algos.dice.check_initial_states`). The dual step
 adds c_gp * GP(f_xi), the policy step c_orth * R_orth(pi); both gradients come from one graph,
 applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, ValueDICE's).
+The paper's Algorithm 1 alternates them: ``update_order="alternating"`` steps the dual
+first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
 
 - Positivity by construction: mu has a softplus head (mu >= 0) and theta = softplus(theta_raw)
   >= 0, so mu(s)^T theta + 1 - gamma >= 1 - gamma > 0 for every parameter value; nothing is
@@ -66,8 +68,9 @@ from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
-                                 dice_objective, gradient_norm_penalty, input_gradient,
-                                 interpolate, minmax_step, relu_mlp_input_gradient, schedule_lr)
+                                 check_update_order, dice_objective, dice_step,
+                                 gradient_norm_penalty, input_gradient, interpolate,
+                                 relu_mlp_input_gradient, schedule_lr)
 from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -117,6 +120,9 @@ class ReprValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
+    update_order: str = "simultaneous"
+    """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
+    dual first, as the paper's Algorithm 1 (:func:`reprdice.algos.dice.check_update_order`)."""
     normalizer: str = "expert"
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data). phi and mu are re-based
@@ -147,6 +153,7 @@ class ReprValueDICEConfig:
         check_initial_states(self.initial_states)
         check_decay_steps(self.actor_lr_decay_steps)
         check_penalty_target(self.gradient_penalty_target)
+        check_update_order(self.update_order)
         if self.normalizer not in NORMALIZERS:
             raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
                              f"got {self.normalizer!r}")
@@ -286,6 +293,18 @@ class ReprValueDICE:
 
     def update(self, batch: tuple[torch.Tensor, Batch]) -> dict[str, torch.Tensor]:
         self._ensure_representation()
+        c = self.config
+        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
+        self.updates += 1
+        return dice_step(c.update_order, lambda dual, policy: self._losses(batch, dual, policy),
+                         [self.omega, self.theta_raw, *self.f.parameters()],
+                         list(self.actor.parameters()), self.dual_optimizer,
+                         self.actor_optimizer, self.noise)
+
+    def _losses(self, batch: tuple[torch.Tensor, Batch], dual: bool, policy: bool
+                ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
+        """J, the weighted gradient penalty (when ``dual``), the weighted orthogonal
+        regulariser and the metrics; the actions carry the actor's gradient when ``policy``."""
         index, expert = batch
         c, n, tables = self.config, len(index), self.tables
         s, a, s_next = expert.observations, expert.actions, expert.next_observations
@@ -293,20 +312,23 @@ class ReprValueDICE:
         policy_states = s_next if reuse else torch.cat([s_next, s])  # next, then initial states
         phi_head = self.features.phi_net
         with autocast(c.precision, self.device):
-            actions, _ = self.actor.sample(policy_states, generator=self.noise)
+            with torch.set_grad_enabled(policy):
+                actions, _ = self.actor.sample(policy_states, generator=self.noise)
+                orthogonal = orthogonal_regularization(self.actor).float()
             policy_pairs = torch.cat([policy_states, actions.float()], -1)
             expert_pairs = torch.cat([s, a], -1)
             f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)
             phi_policy = phi_head.unscaled(policy_pairs)
-            points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
-            gradient = input_gradient(self.f, points)
-            if c.penalize_features:
-                # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
-                omega_scaled = self.omega * phi_head.scale
-                gradient = gradient + relu_mlp_input_gradient(
-                    phi_head.body, points.detach(), lambda z: torch.sigmoid(z) * omega_scaled)
-            penalty = gradient_norm_penalty(gradient.float(), c.gradient_penalty_target)
-            orthogonal = orthogonal_regularization(self.actor).float()
+            penalty = None
+            if dual:
+                points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
+                gradient = input_gradient(self.f, points)
+                if c.penalize_features:
+                    # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
+                    omega_scaled = self.omega * phi_head.scale
+                    gradient = gradient + relu_mlp_input_gradient(
+                        phi_head.body, points.detach(), lambda z: torch.sigmoid(z) * omega_scaled)
+                penalty = gradient_norm_penalty(gradient.float(), c.gradient_penalty_target)
         # phi at the policy's pairs is only ever multiplied by omega: fold phi's 1/sqrt(k)
         # into omega and split the (2B,) product, not the (2B, k) features.
         phi_omega_policy = phi_policy.float() @ (self.omega * phi_head.scale)
@@ -318,18 +340,15 @@ class ReprValueDICE:
         q_next = repr_q(f_values[n:2 * n], phi_omega_policy[:n], arg_next)
         q_init = q_next if reuse else repr_q(f_values[2 * n:], phi_omega_policy[n:], arg_s)
         objective, metrics = dice_objective(q_expert, q_next, q_init, c.gamma)
-        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
-        self.updates += 1
-        minmax_step(objective, c.gradient_penalty * penalty, c.orthogonal_reg * orthogonal,
-                    [self.omega, self.theta_raw, *self.f.parameters()],
-                    list(self.actor.parameters()), self.dual_optimizer, self.actor_optimizer)
-        metrics.update({
-            "reprvaluedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
-            "reprvaluedice/gradient_penalty": penalty.detach(),
-            "reprvaluedice/orthogonal_reg": orthogonal.detach(),
-            "reprvaluedice/log_argument_min": arg_s.detach().min(),
-            "reprvaluedice/omega_norm": self.omega.detach().norm()})
-        return metrics
+        metrics.update({"reprvaluedice/orthogonal_reg": orthogonal.detach(),
+                        "reprvaluedice/log_argument_min": arg_s.detach().min(),
+                        "reprvaluedice/omega_norm": self.omega.detach().norm()})
+        if penalty is not None:
+            metrics.update({
+                "reprvaluedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
+                "reprvaluedice/gradient_penalty": penalty.detach()})
+            penalty = c.gradient_penalty * penalty
+        return objective, penalty, c.orthogonal_reg * orthogonal, metrics
 
     def policy(self) -> ActorPolicy:
         return ActorPolicy(self.actor, self.normalizer, absorbing=True, device=self.device)

@@ -8,7 +8,8 @@ nu. With x = gamma Q(s', a') - Q(s, a) and a' ~ pi(.|s'), a0 ~ pi(.|s0)::
 
 (:func:`reprdice.algos.dice.dice_objective`). The dual descends, the policy ascends; both
 gradients are read from one graph and applied simultaneously with separate Adam optimisers
-(Q: 1e-3, actor: 1e-5), as in the reference.
+(Q: 1e-3, actor: 1e-5), as in the reference (``update_order="alternating"``: the dual
+steps first and the policy steps on the updated Q, :func:`reprdice.algos.dice.dice_step`).
 
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
@@ -40,8 +41,8 @@ import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
-                                 dice_objective, gradient_penalty, interpolate, minmax_step,
-                                 schedule_lr)
+                                 check_update_order, dice_objective, dice_step, gradient_penalty,
+                                 interpolate, schedule_lr)
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
@@ -84,10 +85,14 @@ class ValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
+    update_order: str = "simultaneous"
+    """Dual and policy steps from one graph (the reference) or alternating, the dual first
+    (:func:`reprdice.algos.dice.check_update_order`)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
+        check_update_order(self.update_order)
         check_decay_steps(self.actor_lr_decay_steps)
         check_penalty_target(self.gradient_penalty_target)
 
@@ -131,6 +136,17 @@ class ValueDICE:
         return self.expert.sample(), self.replay.sample() if self.replay is not None else None
 
     def update(self, batch: tuple[Batch, Batch | None]) -> dict[str, torch.Tensor]:
+        c = self.config
+        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
+        self.updates += 1
+        return dice_step(c.update_order, lambda dual, policy: self._losses(batch, dual, policy),
+                         list(self.q.parameters()), list(self.actor.parameters()),
+                         self.q_optimizer, self.actor_optimizer, self.noise)
+
+    def _losses(self, batch: tuple[Batch, Batch | None], dual: bool, policy: bool
+                ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
+        """J, the weighted gradient penalty (when ``dual``), the weighted orthogonal
+        regulariser and the metrics; the actions carry the actor's gradient when ``policy``."""
         expert, replay = batch
         c, n = self.config, len(expert.actions)
         s, a, s_next = expert.observations, expert.actions, expert.next_observations
@@ -141,7 +157,8 @@ class ValueDICE:
             reuse = c.initial_states == "next_states"
             actor_inputs = ([s_next] + ([] if reuse else [s])
                             + ([replay.next_observations] if replay is not None else []))
-            actions = self.actor.sample(torch.cat(actor_inputs), generator=self.noise)[0].float()
+            with torch.set_grad_enabled(policy):
+                actions = self.actor.sample(torch.cat(actor_inputs), generator=self.noise)[0].float()
             actions = list(actions.split(n))
             pairs = [torch.cat([s, a], -1), torch.cat([s_next, actions.pop(0)], -1)]
             if not reuse:
@@ -153,27 +170,27 @@ class ValueDICE:
             if reuse:  # Q(s0, a0) is Q(s', a')
                 q_values.insert(2, q_values[1])
                 pairs.insert(2, pairs[1])
-            if replay is not None:
-                other, other_next = pairs[3], pairs[4].detach()
-            else:
-                order = torch.randperm(n, generator=self.noise, device=self.device)
-                other, other_next = pairs[0][order], pairs[1].detach()[order]
-            points = torch.cat([interpolate(pairs[0], other, self.noise),
-                                interpolate(pairs[1].detach(), other_next, self.noise)])
-            penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
-            orthogonal = orthogonal_regularization(self.actor).float()
+            penalty = None
+            if dual:
+                if replay is not None:
+                    other, other_next = pairs[3], pairs[4].detach()
+                else:
+                    order = torch.randperm(n, generator=self.noise, device=self.device)
+                    other, other_next = pairs[0][order], pairs[1].detach()[order]
+                points = torch.cat([interpolate(pairs[0], other, self.noise),
+                                    interpolate(pairs[1].detach(), other_next, self.noise)])
+                penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
+            with torch.set_grad_enabled(policy):
+                orthogonal = orthogonal_regularization(self.actor).float()
         q_replay = q_values[3:] if replay is not None else (None, None)
         objective, metrics = dice_objective(*q_values[:3], c.gamma, *q_replay,
                                             replay_weight=c.replay_weight)
-        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
-        self.updates += 1
-        minmax_step(objective, c.gradient_penalty * penalty, c.orthogonal_reg * orthogonal,
-                    list(self.q.parameters()), list(self.actor.parameters()),
-                    self.q_optimizer, self.actor_optimizer)
-        metrics.update({"valuedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
-                        "valuedice/gradient_penalty": penalty.detach(),
-                        "valuedice/orthogonal_reg": orthogonal.detach()})
-        return metrics
+        metrics["valuedice/orthogonal_reg"] = orthogonal.detach()
+        if penalty is not None:
+            metrics.update({"valuedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
+                            "valuedice/gradient_penalty": penalty.detach()})
+            penalty = c.gradient_penalty * penalty
+        return objective, penalty, c.orthogonal_reg * orthogonal, metrics
 
     def policy(self) -> ActorPolicy:
         return ActorPolicy(self.actor, self.normalizer, absorbing=True, device=self.device)
