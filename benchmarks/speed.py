@@ -13,7 +13,8 @@ Rows: the default configs; "pretrain (aux: ...)" is pre-training once auxiliary 
 (expert negatives then need a pass of their own); "(s0 = next states)" rows use
 ``initial_states="next_states"`` (initial states from the batch's next states, reusing a');
 the "reprdice (GP on ...)" row flips ``penalize_features`` (the default row penalises
-what the config's default says).
+what the config's default says); "(alternating)" rows use ``update_order="alternating"``
+(the dual steps first, then the policy on a second pass).
 Under load, 2 threads collapse (each OpenMP barrier waits for a descheduled thread); the
 2-thread rows only mean something on idle cores.
 
@@ -136,9 +137,9 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
                                      precision=precision, **overrides)
         return ReprValueDICE(config, data, representation, 0, device, "synthetic")
 
-    def valuedice(initial_states: str = "states"):
+    def valuedice(**overrides):
         config = ValueDICEConfig(hidden=hidden, actor_hidden=hidden, batch_size=batch,
-                                 precision=precision, initial_states=initial_states)
+                                 precision=precision, **overrides)
         return ValueDICE.from_data(data, config, 0, device)
 
     return {"pretrain": pretrain_learner,
@@ -146,8 +147,10 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
             "reprdice": reprdice,
             "reprdice (s0 = next states)": lambda: reprdice(initial_states="next_states"),
             FEATURE_PENALTY_ROW: lambda: reprdice(penalize_features=not DEFAULT_PENALIZE),
+            "reprdice (alternating)": lambda: reprdice(update_order="alternating"),
             "valuedice": valuedice,
-            "valuedice (s0 = next states)": lambda: valuedice("next_states")}
+            "valuedice (s0 = next states)": lambda: valuedice(initial_states="next_states"),
+            "valuedice (alternating)": lambda: valuedice(update_order="alternating")}
 
 
 def measure(learner, seconds: float) -> tuple[float, float, float]:
