@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from app.sink import DatabaseSink
 from reprdice.training.sinks import MetricSink
 
 Runner = Callable[[Path, dict[str, Any], MetricSink], dict[str, Any]]
@@ -49,7 +50,11 @@ def run_imitate(job_dir: Path, config: dict[str, Any], sink: MetricSink) -> dict
     fields["aux_datasets"] = tuple(fields["aux_datasets"])
     fields["env_options"] = env_options(fields)
     fields.pop("dynamics", None)
-    summary = train(RunConfig(out=str(job_dir), **fields), sink=sink, progress=True)
+    # An inline pre-training's points are stored with the job's, under their own step axis
+    # (its updates), which the job's progress (imitation updates) must not count.
+    pretrain_sink = sink.without_progress() if isinstance(sink, DatabaseSink) else None
+    summary = train(RunConfig(out=str(job_dir), **fields), sink=sink, progress=True,
+                    pretrain_sink=pretrain_sink)
     return {**summary, "outputs": [str(job_dir / "policy.pt")]}
 
 

@@ -19,9 +19,13 @@ from app.models import Job, utcnow
 
 
 class DatabaseSink:
+    """``track_progress=False`` stores points without moving the job's ``progress_step``:
+    for the metrics of a phase with steps of its own (an imitation job's inline
+    pre-training), which the job's progress against its updates must not count."""
+
     def __init__(self, engine: Engine, job_id: int, flush_every_s: float = 0.5,
-                 max_buffered: int = 50_000) -> None:
-        self.engine, self.job_id = engine, job_id
+                 max_buffered: int = 50_000, track_progress: bool = True) -> None:
+        self.engine, self.job_id, self.track_progress = engine, job_id, track_progress
         self.flush_every_s, self.max_buffered = flush_every_s, max_buffered
         self._writer = MetricWriter(engine, job_id)
         self._buffer: dict[str, list[tuple[int, float]]] = {}
@@ -48,9 +52,15 @@ class DatabaseSink:
         # Points and the job's progress in one transaction: one commit per flush.
         with self.engine.begin() as connection:
             self._writer.write(self._buffer, connection)
+            progress = {"progress_step": self._last_step} if self.track_progress else {}
             connection.execute(update(Job).where(Job.id == self.job_id)
-                               .values(progress_step=self._last_step, updated_at=utcnow()))
+                               .values(**progress, updated_at=utcnow()))
         self._buffer, self._buffered = {}, 0
 
     def close(self) -> None:
         self.flush()
+
+    def without_progress(self) -> "DatabaseSink":
+        """A sink of the same job that leaves its ``progress_step`` alone."""
+        return DatabaseSink(self.engine, self.job_id, self.flush_every_s, self.max_buffered,
+                            track_progress=False)

@@ -23,13 +23,15 @@ from app.models import Job, utcnow
 from app.scheduler import LOG_NAME
 from app.settings import get_settings
 from app.sink import DatabaseSink
+from reprdice.training.loop import INLINE_REPRESENTATION
 
 def _prepare_dir(job_dir: Path, engine, job_id: int) -> None:
-    """A retried job resumes from its checkpoint when it has one; otherwise it starts over
-    in an emptied directory (the library refuses a directory that already holds a run),
-    keeping only the log, which every attempt appends to."""
+    """A retried job resumes from its checkpoint when it has one, or from the inline
+    pre-training it had begun (``representation/``, the library resumes or reuses it);
+    otherwise it starts over in an emptied directory (the library refuses a directory that
+    already holds a run), keeping only the log, which every attempt appends to."""
     job_dir.mkdir(parents=True, exist_ok=True)
-    if (job_dir / "checkpoint.pt").exists():
+    if (job_dir / "checkpoint.pt").exists() or (job_dir / INLINE_REPRESENTATION).is_dir():
         return
     for path in job_dir.iterdir():
         if path.name == LOG_NAME:

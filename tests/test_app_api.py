@@ -114,6 +114,32 @@ def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_
     assert series == list(range(100, 100 * len(series) + 1, 100))  # no step twice, none lost
 
 
+def test_an_imitation_job_shows_and_resumes_its_inline_pretraining(client, tiny_expert_dataset):
+    config = {"algo": "reprdice", "task": "hopper", "expert_dataset": str(tiny_expert_dataset),
+              "steps": 200, "log_every": 100, "checkpoint_every": 100, "eval_every": 0,
+              "algo_config": {"actor_hidden": [32, 32], "f_hidden": [32, 32],
+                              "repr_feature_dim": 16, "repr_hidden": [32, 32],
+                              "repr_batch_size": 32, "repr_steps": 10_000_000}}
+    job_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
+
+    def pretraining_steps() -> list[int]:
+        series = client.get(f"/api/jobs/{job_id}/metrics",
+                            params={"keys": ["repr/loss"]}).json()["series"]
+        return series[0]["steps"] if series else []
+    wait_for(lambda: len(pretraining_steps()) >= 3, what="the inline pre-training's curve")
+    # Its points are the job's, but its updates are not the job's progress (imitation's).
+    assert not _job(client, job_id)["progress_step"]
+    client.post(f"/api/jobs/{job_id}/cancel")
+    assert client.post(f"/api/jobs/{job_id}/retry").json()["status"] == "queued"
+    wait_for(lambda: "resuming the inline pre-training" in
+             client.get(f"/api/jobs/{job_id}/logs").json()["text"], what="the retry to resume")
+    before = len(pretraining_steps())
+    wait_for(lambda: len(pretraining_steps()) > before, what="the resumed curve to grow")
+    client.post(f"/api/jobs/{job_id}/cancel")
+    series = pretraining_steps()
+    assert series == list(range(100, 100 * len(series) + 1, 100))  # no step twice, none lost
+
+
 def test_cancel_of_a_queued_job_and_dependencies(client):
     # 'after' a job that gets cancelled: the dependent fails without ever starting.
     first = client.post("/api/jobs", json={"kind": "imitate", "config": {

@@ -100,6 +100,63 @@ def test_a_representation_pretrained_inline_is_saved_with_the_run_and_reusable(f
     assert not Path(files["tmp"], "reuse", "representation").exists()
 
 
+class _StopAt:
+    """A sink that raises at a given pre-training step, the way a killed job stops."""
+
+    def __init__(self, step: int) -> None:
+        self.step, self.records = step, []
+
+    def log(self, step, metrics):
+        if step == self.step:
+            raise KeyboardInterrupt
+        self.records.append((step, dict(metrics)))
+
+    def close(self):
+        pass
+
+
+def test_a_run_stopped_during_its_inline_pretraining_resumes_it(files):
+    from reprdice.training import RunConfig, train
+    from reprdice.training.loop import RunError
+
+    algo_config = {"actor_hidden": (32, 32), "f_hidden": (32, 32), "repr_feature_dim": 16,
+                   "repr_hidden": (32, 32), "repr_steps": 40, "repr_batch_size": 32}
+
+    def config(out: str, **changes) -> RunConfig:
+        return RunConfig(**{"algo": "reprdice", "task": "hopper", "expert_dataset": files["expert"],
+                            "steps": 4, "log_every": 10, "checkpoint_every": 10, "eval_every": 0,
+                            "eval_episodes": 1, "out": out, "algo_config": algo_config,
+                            **changes})
+
+    whole = train(config(f"{files['tmp']}/whole"))
+    out = f"{files['tmp']}/stopped"
+    stopper = _StopAt(30)
+    with pytest.raises(KeyboardInterrupt):
+        train(config(out), pretrain_sink=stopper)
+    assert [step for step, _ in stopper.records] == [10, 20]  # the pre-training's own records
+    assert Path(out, "representation", "checkpoint.pt").exists()  # from update 20
+    assert not Path(out, "metrics.jsonl").exists()  # no imitation update yet
+    # Another run's settings may not take the stopped pre-training over...
+    with pytest.raises(RunError, match="holds a different run"):
+        train(config(out, seed=1))
+    # ...the same run resumes it from update 20 and ends where the uninterrupted one does.
+    resumed = train(config(out))
+    for name in ("representation/metrics.jsonl", "metrics.jsonl"):
+        assert (_without_wall_time(Path(out, name))
+                == _without_wall_time(Path(files["tmp"], "whole", name))), name
+    assert resumed["return_mean"] == whole["return_mean"]
+    assert not Path(out, "representation", "checkpoint.pt").exists()
+    # Stopped after its pre-training and before its first checkpoint, a run keeps the
+    # finished pre-training and starts its updates again.
+    Path(out, "summary.json").unlink()
+    assert train(config(out))["return_mean"] == whole["return_mean"]
+
+
+def _without_wall_time(path: Path) -> list[dict]:
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
+
+
 def test_mistakes_end_in_one_line(files, capsys):
     assert _train(files, "bc", f"{files['tmp']}/a", "--representation", "somewhere") == 2
     assert "does not use a pre-trained representation" in capsys.readouterr().err

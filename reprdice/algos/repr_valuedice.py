@@ -41,9 +41,11 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
   benchmarks/speed.py). f_xi sees its 3B rows in one pass, the actor its 2B rows in one pass;
   no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
-  expert and auxiliary data. Inline pre-training runs at the first update, so a resumed run
-  restores it from its checkpoint instead of training it again; a finished run saves it as
-  an artifact of its own (``RUN/representation``), reusable like any other.
+  expert and auxiliary data. The training loop runs the inline pre-training before the first
+  update (:meth:`ReprValueDICE.pretrain_inline`) into ``RUN/representation``, where it
+  checkpoints, logs its metrics and leaves its artifact, reusable like any other; a run
+  interrupted during it resumes it, and a resumed run restores the representation from its
+  own checkpoint instead of training it again.
 - The actor and f_xi see states normalised by the expert data's statistics, as ValueDICE's
   and BC's do (``normalizer="representation"``: by the representation's, those of all its
   pre-training data); phi and mu are re-based to those inputs, so either way they compute
@@ -60,7 +62,9 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -71,7 +75,8 @@ from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_
                                  check_update_order, dice_objective, dice_step,
                                  gradient_norm_penalty, input_gradient, interpolate,
                                  relu_mlp_input_gradient, schedule_lr)
-from reprdice.algos.representation import Representation, RepresentationConfig, pretrain
+from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
+                                           pretrain)
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (DynamicsRepresentation, autocast, check_precision, make_actor,
@@ -263,10 +268,38 @@ class ReprValueDICE:
         return cls(config, data, loaded, seed, device, representation_source=representation)
 
     # ------------------------------------------------------------------ representation
+    @property
+    def pretrains_inline(self) -> bool:
+        """True while this learner has no representation yet: it pre-trains one itself
+        (at :meth:`pretrain_inline`, or else at its first update)."""
+        return self.representation is None
+
+    def pretrain_inline(self, out: str | Path | None = None, sink: Any | None = None,
+                        log_every: int = 1000, checkpoint_every: int = 10_000,
+                        on_step: Callable[[int], None] | None = None) -> None:
+        """Pre-train the inline representation now (nothing to do when there is one).
+
+        With ``out`` it is :func:`pretrain`'s: checkpointed there and resumed from there,
+        and ``out`` holds the artifact afterwards; an artifact already complete in ``out``
+        (a run stopped after its pre-training, before its first checkpoint) is loaded
+        instead, if it was pre-trained with this config and seed.
+        """
+        if self.representation is not None:
+            return
+        config = self.config.representation_config
+        if out is not None and (Path(out) / META_FILE).exists():
+            found = Representation.load(out, self.device)
+            if found.config != config or found.provenance.get("seed") != self.seed:
+                raise ValueError(f"{out} holds a representation pre-trained with other "
+                                 "settings than this run's; delete it or choose another run")
+            self._attach(found)
+            return
+        self._attach(pretrain(self.data, config, self.seed, self.device, sink=sink, out=out,
+                              log_every=log_every, checkpoint_every=checkpoint_every,
+                              on_step=on_step))
+
     def _ensure_representation(self) -> None:
-        if self.representation is None:
-            self._attach(pretrain(self.data, self.config.representation_config, self.seed,
-                                  self.device))
+        self.pretrain_inline()
 
     @torch.no_grad()
     def _attach(self, representation: Representation) -> None:

@@ -35,6 +35,7 @@ import torch
 
 from reprdice.algos import get_algorithm, make_config
 from reprdice.algos.base import ImitationData, Learner, load_imitation_data
+from reprdice.algos.representation import META_FILE, interrupted_step
 from reprdice.data.io import atomic_write
 from reprdice.evaluate import action_error, evaluate
 from reprdice.nets import default_device, flush_denormals
@@ -153,11 +154,18 @@ def action_errors(policy: Any, references: dict[str, tuple[np.ndarray, np.ndarra
 
 
 def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = False,
-          stop_after: int | None = None) -> dict[str, Any]:
+          stop_after: int | None = None,
+          pretrain_sink: MetricSink | None = None) -> dict[str, Any]:
     """Run (or resume) ``config``; returns the summary (also written to summary.json).
 
     ``stop_after`` ends the call after that many updates in total without finishing the
     run (its checkpoint stays) — the way tests simulate an interruption.
+
+    A learner that pre-trains its own representation (ReprValueDICE without one) does it
+    first, into ``out/representation``: its metrics go to ``representation/metrics.jsonl``
+    and to ``pretrain_sink`` (default ``sink``; a ``pretrain_sink`` is closed once the
+    pre-training is over), its checkpoints to ``representation/checkpoint.pt`` every
+    ``checkpoint_every`` updates, so a run stopped during it resumes it.
     """
     config.validate()
     flush_denormals()
@@ -167,18 +175,31 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     learner, resolved, data = build_learner(config, progress=progress)
     references = action_references(data)
     full_config = {"run": config.to_json(), **resolved}
+    inline_dir = out / INLINE_REPRESENTATION
     start_step, wall_before = 0, 0.0
-    if checkpoint_path.exists():
+    if checkpoint_path.exists() or inline_dir.is_dir():
         saved = json.loads(config_path.read_text()) if config_path.exists() else {}
-        if saved.get("run") != full_config["run"]:
+        # Compared as JSON: a tuple in the config is the list it was saved as.
+        if saved.get("run") != json.loads(json.dumps(full_config["run"])):
             raise RunError(f"{out} holds a different run; choose another --out or delete it")
+    if checkpoint_path.exists():
         state = torch.load(checkpoint_path, map_location=learner.policy().device,
                            weights_only=False)
         learner.load_state_dict(state["learner"])
         start_step, wall_before = int(state["step"]), float(state["wall_time_s"])
-    elif (out / "summary.json").exists() or (out / "metrics.jsonl").exists():
+    elif (out / "summary.json").exists() or ((out / "metrics.jsonl").exists()
+                                             and not inline_dir.is_dir()):
+        # (With its inline pre-training there, the run stopped before its first
+        # checkpoint: it keeps the pre-training and starts its updates again.)
         raise RunError(f"{out} already holds a run; choose another --out or delete it")
     atomic_write(config_path, lambda p: p.write_text(json.dumps(full_config, indent=2)))
+    try:
+        if getattr(learner, "pretrains_inline", False):
+            _pretrain_inline(learner, inline_dir,
+                             pretrain_sink if pretrain_sink is not None else sink, config, progress)
+    finally:
+        if pretrain_sink is not None:
+            pretrain_sink.close()
 
     jsonl = JsonlSink(out / "metrics.jsonl", resume_step=start_step if start_step else None)
     sinks = MultiSink(jsonl, sink) if sink is not None else jsonl
@@ -244,9 +265,10 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     policy.save(out / "policy.pt", extra={"task": config.task, "algo": config.algo})
     inline = getattr(learner, "inline_representation", None)
     representation = inline() if inline is not None else None
-    if representation is not None:
+    if representation is not None and not (inline_dir / META_FILE).exists():
         # Pre-trained inside this run: keep it as an artifact, for reuse and for inspection.
-        representation.save(out / INLINE_REPRESENTATION)
+        # (It is there already unless the pre-training ran outside _pretrain_inline.)
+        representation.save(inline_dir)
     assert last_eval is not None
     summary = {
         "algo": config.algo, "task": config.task, "seed": config.seed,
@@ -267,6 +289,34 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=2)))
     checkpoint_path.unlink(missing_ok=True)
     return summary
+
+
+def _pretrain_inline(learner: Any, directory: Path, sink: MetricSink | None, config: RunConfig,
+                     progress: bool) -> None:
+    """The learner's own pre-training, checkpointed in and resumed from ``directory``."""
+    if (directory / META_FILE).exists():
+        learner.pretrain_inline(out=directory)  # finished before the run's first checkpoint
+        return
+    resumed = interrupted_step(directory)
+    jsonl = JsonlSink(directory / "metrics.jsonl", resume_step=resumed)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        if resumed is not None:
+            print(f"resuming the inline pre-training in {directory} from update {resumed}",
+                  flush=True)
+        bar = tqdm(total=learner.config.repr_steps, initial=resumed or 0,
+                   desc=f"pretrain {config.task}", unit="upd", dynamic_ncols=True)
+    try:
+        learner.pretrain_inline(out=directory,
+                                sink=MultiSink(jsonl, sink) if sink is not None else jsonl,
+                                log_every=config.log_every,
+                                checkpoint_every=config.checkpoint_every,
+                                on_step=(lambda _: bar.update(1)) if bar else None)
+    finally:
+        jsonl.close()
+        if bar:
+            bar.close()
 
 
 def _checkpoint(path: Path, learner: Learner, step: int, wall_time_s: float) -> None:
