@@ -255,10 +255,9 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_pretrain(args: argparse.Namespace) -> None:
     from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import (META_FILE, RepresentationConfig,
-                                               interrupted_step, pretrain)
-    from reprdice.training import JsonlSink, RunError
-    from reprdice.training.loop import resolve_device
+    from reprdice.algos.representation import META_FILE, RepresentationConfig, pretrain
+    from reprdice.training import RunError
+    from reprdice.training.loop import pretraining_output, resolve_device
 
     out = Path(args.out)
     if (out / META_FILE).exists():
@@ -273,34 +272,11 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
     data = load_imitation_data(args.task, args.expert_episodes, args.expert_dataset,
                                tuple(args.datasets), progress=not args.quiet)
     out.mkdir(parents=True, exist_ok=True)
-    resumed = interrupted_step(out)
-    if resumed is not None and not args.quiet:
-        print(f"resuming the pre-training in {out} from update {resumed}")
-    bar = None
-    if not args.quiet:
-        from tqdm import tqdm
-        bar = tqdm(total=config.steps, initial=resumed or 0, desc=f"pretrain {args.task}",
-                   unit="upd", dynamic_ncols=True)
-
-    class Sink(JsonlSink):
-        def log(self, step: int, metrics: dict[str, float]) -> None:
-            super().log(step, metrics)
-            if "repr/ranking_accuracy" in metrics:
-                (bar.write if bar else print)(
-                    f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}, "
-                    f"held-out loss {metrics['repr/heldout_loss']:.4g}")
-
-    sink = Sink(out / "metrics.jsonl", resume_step=resumed)
-    try:
+    with pretraining_output(out, config.steps, "pre-training", not args.quiet) as (sink, on_step):
         representation = pretrain(data, config, seed=args.seed, device=resolve_device(args.device),
                                   sink=sink, out=out, log_every=args.log_every,
                                   eval_every=args.eval_every,
-                                  checkpoint_every=args.checkpoint_every,
-                                  on_step=(lambda _: bar.update(1)) if bar else None)
-    finally:
-        sink.close()
-        if bar:
-            bar.close()
+                                  checkpoint_every=args.checkpoint_every, on_step=on_step)
     diagnostics = representation.diagnostics
     print(f"wrote {out}: k={representation.feature_dim}, {data.provenance['expert_transitions']} "
           f"expert + {data.provenance['aux_transitions']} auxiliary transitions"

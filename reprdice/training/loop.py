@@ -24,8 +24,10 @@ uses the same seeded initial states.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -291,32 +293,50 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     return summary
 
 
+@contextlib.contextmanager
+def pretraining_output(directory: Path, steps: int, description: str, progress: bool,
+                       sink: MetricSink | None = None
+                       ) -> Iterator[tuple[MetricSink, Callable[[int], None] | None]]:
+    """The sink and per-update callback of a pre-training into ``directory``: its
+    ``metrics.jsonl`` (resumed from an interrupted pre-training's checkpoint) plus ``sink``,
+    and with ``progress`` a progress bar that also prints each held-out diagnostic."""
+    resumed = interrupted_step(directory)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        if resumed is not None:
+            print(f"resuming the {description} in {directory} from update {resumed}", flush=True)
+        bar = tqdm(total=steps, initial=resumed or 0, desc=description, unit="upd",
+                   dynamic_ncols=True)
+
+    class Jsonl(JsonlSink):
+        def log(self, step: int, metrics: Mapping[str, float]) -> None:
+            super().log(step, metrics)
+            if progress and "repr/ranking_accuracy" in metrics:
+                (bar.write if bar else print)(
+                    f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}, "
+                    f"held-out loss {metrics['repr/heldout_loss']:.4g}")
+
+    jsonl = Jsonl(directory / "metrics.jsonl", resume_step=resumed)
+    try:
+        yield (MultiSink(jsonl, sink) if sink is not None else jsonl,
+               (lambda _: bar.update(1)) if bar else None)
+    finally:
+        jsonl.close()
+        if bar:
+            bar.close()
+
+
 def _pretrain_inline(learner: Any, directory: Path, sink: MetricSink | None, config: RunConfig,
                      progress: bool) -> None:
     """The learner's own pre-training, checkpointed in and resumed from ``directory``."""
     if (directory / META_FILE).exists():
         learner.pretrain_inline(out=directory)  # finished before the run's first checkpoint
         return
-    resumed = interrupted_step(directory)
-    jsonl = JsonlSink(directory / "metrics.jsonl", resume_step=resumed)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        if resumed is not None:
-            print(f"resuming the inline pre-training in {directory} from update {resumed}",
-                  flush=True)
-        bar = tqdm(total=learner.config.repr_steps, initial=resumed or 0,
-                   desc=f"pretrain {config.task}", unit="upd", dynamic_ncols=True)
-    try:
-        learner.pretrain_inline(out=directory,
-                                sink=MultiSink(jsonl, sink) if sink is not None else jsonl,
-                                log_every=config.log_every,
-                                checkpoint_every=config.checkpoint_every,
-                                on_step=(lambda _: bar.update(1)) if bar else None)
-    finally:
-        jsonl.close()
-        if bar:
-            bar.close()
+    with pretraining_output(directory, learner.config.repr_steps, "inline pre-training",
+                            progress, sink) as (pretrain_sink, on_step):
+        learner.pretrain_inline(out=directory, sink=pretrain_sink, log_every=config.log_every,
+                                checkpoint_every=config.checkpoint_every, on_step=on_step)
 
 
 def _checkpoint(path: Path, learner: Learner, step: int, wall_time_s: float) -> None:
