@@ -312,8 +312,8 @@ def pretraining_output(directory: Path, steps: int, description: str, progress: 
     class Jsonl(JsonlSink):
         def log(self, step: int, metrics: Mapping[str, float]) -> None:
             super().log(step, metrics)
-            if progress and "repr/ranking_accuracy" in metrics:
-                (bar.write if bar else print)(
+            if bar is not None and "repr/ranking_accuracy" in metrics:
+                bar.write(
                     f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}, "
                     f"held-out loss {metrics['repr/heldout_loss']:.4g}")
 
