@@ -314,7 +314,9 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # the DICE gradient penalty pulled input-gradient norms towards 1
     "gradient_penalty_target": lambda saved: 1.0,
     # the DICE dual and policy stepped simultaneously
-    "update_order": lambda saved: "simultaneous"}
+    "update_order": lambda saved: "simultaneous",
+    # and the dual stepped once per update
+    "dual_steps": lambda saved: 1}
 
 
 def stale_fields(run: Path) -> list[str]:

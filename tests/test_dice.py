@@ -203,6 +203,28 @@ def test_alternating_update_replays_the_actions_and_steps_the_policy_on_the_new_
     assert torch.equal(*(f.noise.get_state() for f in frozen.values()))
 
 
+@pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_several_dual_steps_are_consecutive_dual_steps_on_consecutive_batches(name, update_order):
+    with pytest.raises(ValueError, match="dual_steps must be >= 1"):
+        _dice_learner(name, dual_steps=0)
+    # With a policy that cannot move, one update of 3 dual steps is 3 updates of one: the
+    # same batches in the same order, the same noise, the same Adam steps of the dual.
+    one, three = (_dice_learner(name, update_order=update_order, dual_steps=k) for k in (1, 3))
+    for learner in (one, three):
+        for group in learner.actor_optimizer.param_groups:
+            group["lr"] = 0.0
+    run(one, 3)
+    run(three, 1)
+    for a, b in zip(_dual_parameters(one), _dual_parameters(three)):
+        torch.testing.assert_close(a, b)
+    assert torch.equal(one.noise.get_state(), three.noise.get_state())
+    # ...and the expert sampler has drawn 3 batches in both.
+    for key, value in one.expert.state_dict().items():
+        other = three.expert.state_dict()[key]
+        assert torch.equal(value, other) if torch.is_tensor(value) else value == other, key
+
+
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_alternating_update_is_deterministic_and_resumes(name):
     first, second = (_dice_learner(name, update_order="alternating") for _ in range(2))

@@ -52,6 +52,15 @@ def check_update_order(order: str) -> None:
         raise ValueError(f"update_order must be one of {', '.join(UPDATE_ORDERS)}, got {order!r}")
 
 
+def check_dual_steps(dual_steps: int) -> None:
+    """Dual steps per update: the first on the update's batch, each further one on a batch
+    of its own, drawn in the update; the policy steps once, on the last dual step's batch.
+    More than one keeps the dual nearer its best response to the current policy (WGAN's
+    several critic steps per generator step), at that many times the dual's work."""
+    if dual_steps < 1:
+        raise ValueError(f"dual_steps must be >= 1, got {dual_steps}")
+
+
 def check_decay_steps(decay_steps: int) -> None:
     if decay_steps < 0:
         raise ValueError(f"actor_lr_decay_steps must be >= 0 (0: constant), got {decay_steps}")
@@ -247,17 +256,21 @@ DiceLosses = Callable[[bool, bool], tuple[torch.Tensor, torch.Tensor | None, tor
 
 def dice_step(update_order: str, losses: DiceLosses, dual_params: Sequence[nn.Parameter],
               policy_params: Sequence[nn.Parameter], dual_optimizer: torch.optim.Optimizer,
-              policy_optimizer: torch.optim.Optimizer,
-              generator: torch.Generator) -> dict[str, torch.Tensor]:
+              policy_optimizer: torch.optim.Optimizer, generator: torch.Generator,
+              earlier_dual_steps: Sequence[DiceLosses] = ()) -> dict[str, torch.Tensor]:
     """One update of a DICE min-max in ``update_order`` (:func:`check_update_order`);
-    returns the metrics of the dual's pass.
+    returns the metrics of the (last) dual pass.
 
     Simultaneous: one pass, :func:`minmax_step`. Alternating: the dual descends
     J + dual penalty; then ``losses`` runs again with ``generator`` rewound (the same action
     noise, so the same actions) and the updated dual, and the policy descends
     -J + policy penalty. The dual pass builds no graph through the policy, the policy pass
-    none for the gradient penalty.
+    none for the gradient penalty. ``earlier_dual_steps`` (other batches' losses) are
+    dual-only steps made first, in order (:func:`check_dual_steps`).
     """
+    for earlier in earlier_dual_steps:
+        objective, dual_penalty, _, _ = earlier(True, False)
+        descend(objective + dual_penalty, dual_params, dual_optimizer)
     if update_order == "simultaneous":
         objective, dual_penalty, policy_penalty, metrics = losses(True, True)
         minmax_step(objective, dual_penalty, policy_penalty, dual_params, policy_params,

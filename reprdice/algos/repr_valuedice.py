@@ -62,6 +62,7 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -71,9 +72,9 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
-                                 check_update_order, dice_objective, dice_step,
-                                 gradient_norm_penalty, input_gradient, interpolate,
+from reprdice.algos.dice import (check_decay_steps, check_dual_steps, check_initial_states,
+                                 check_penalty_target, check_update_order, dice_objective,
+                                 dice_step, gradient_norm_penalty, input_gradient, interpolate,
                                  relu_mlp_input_gradient, schedule_lr)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
                                            pretrain)
@@ -128,6 +129,9 @@ class ReprValueDICEConfig:
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
     dual first, as the paper's Algorithm 1 (:func:`reprdice.algos.dice.check_update_order`)."""
+    dual_steps: int = 1
+    """Dual steps per update, on batches of their own; the policy steps once
+    (:func:`reprdice.algos.dice.check_dual_steps`)."""
     normalizer: str = "expert"
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data). phi and mu are re-based
@@ -159,6 +163,7 @@ class ReprValueDICEConfig:
         check_decay_steps(self.actor_lr_decay_steps)
         check_penalty_target(self.gradient_penalty_target)
         check_update_order(self.update_order)
+        check_dual_steps(self.dual_steps)
         if self.normalizer not in NORMALIZERS:
             raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
                              f"got {self.normalizer!r}")
@@ -329,10 +334,14 @@ class ReprValueDICE:
         c = self.config
         schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
         self.updates += 1
-        return dice_step(c.update_order, lambda dual, policy: self._losses(batch, dual, policy),
+        # dual_steps > 1: the dual's first steps on this batch and fresh ones, its last
+        # step (and the policy's) on the last batch.
+        batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
+        losses = [functools.partial(self._losses, b) for b in batches]
+        return dice_step(c.update_order, losses[-1],
                          [self.omega, self.theta_raw, *self.f.parameters()],
                          list(self.actor.parameters()), self.dual_optimizer,
-                         self.actor_optimizer, self.noise)
+                         self.actor_optimizer, self.noise, losses[:-1])
 
     def _losses(self, batch: tuple[torch.Tensor, Batch], dual: bool, policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:

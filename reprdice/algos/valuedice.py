@@ -34,15 +34,16 @@ No entropy term (the reference computes the SAC temperature but never uses it in
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_initial_states, check_penalty_target,
-                                 check_update_order, dice_objective, dice_step, gradient_penalty,
-                                 interpolate, schedule_lr)
+from reprdice.algos.dice import (check_decay_steps, check_dual_steps, check_initial_states,
+                                 check_penalty_target, check_update_order, dice_objective,
+                                 dice_step, gradient_penalty, interpolate, schedule_lr)
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
@@ -88,11 +89,15 @@ class ValueDICEConfig:
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (the reference) or alternating, the dual first
     (:func:`reprdice.algos.dice.check_update_order`)."""
+    dual_steps: int = 1
+    """Dual steps per update, on batches of their own; the policy steps once
+    (:func:`reprdice.algos.dice.check_dual_steps`)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
         check_update_order(self.update_order)
+        check_dual_steps(self.dual_steps)
         check_decay_steps(self.actor_lr_decay_steps)
         check_penalty_target(self.gradient_penalty_target)
 
@@ -139,9 +144,13 @@ class ValueDICE:
         c = self.config
         schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
         self.updates += 1
-        return dice_step(c.update_order, lambda dual, policy: self._losses(batch, dual, policy),
+        # dual_steps > 1: the dual's first steps on this batch and fresh ones, its last
+        # step (and the policy's) on the last batch.
+        batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
+        losses = [functools.partial(self._losses, b) for b in batches]
+        return dice_step(c.update_order, losses[-1],
                          list(self.q.parameters()), list(self.actor.parameters()),
-                         self.q_optimizer, self.actor_optimizer, self.noise)
+                         self.q_optimizer, self.actor_optimizer, self.noise, losses[:-1])
 
     def _losses(self, batch: tuple[Batch, Batch | None], dual: bool, policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
