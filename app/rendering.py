@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from reprdice.rollouts import Rollout, record_rollout
+from reprdice.algos.representation import META_FILE
 from reprdice.training.loop import INLINE_REPRESENTATION
 from reprdice.training.sinks import MetricSink
 
@@ -103,8 +104,9 @@ def _data_sources(policy_source: str) -> tuple[str | None, list[str], str | None
         return None, [], None, None
     run = json.loads(config_path.read_text()).get("run", {})
     representation = run.get("representation")
-    if representation is None and (Path(policy_source) / INLINE_REPRESENTATION).is_dir():
-        representation = str(Path(policy_source) / INLINE_REPRESENTATION)  # pre-trained inline
+    inline = Path(policy_source) / INLINE_REPRESENTATION
+    if representation is None and (inline / META_FILE).is_file():  # pre-trained inline, finished
+        representation = str(inline)
     return run.get("expert_dataset"), list(run.get("aux_datasets") or []), \
         representation, run.get("task")
 

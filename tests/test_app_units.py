@@ -148,7 +148,9 @@ def test_a_runs_own_inline_representation_is_its_feature_source(tmp_path):
            "task": "hopper"}
     (tmp_path / "config.json").write_text(json.dumps({"run": run}))
     assert _data_sources(str(tmp_path))[2] is None
-    (tmp_path / "representation").mkdir()  # what a run that pre-trained inline leaves
+    (tmp_path / "representation").mkdir()  # a run still pre-training inline: no artifact yet
+    assert _data_sources(str(tmp_path))[2] is None
+    (tmp_path / "representation" / "representation.json").write_text("{}")  # finished
     assert _data_sources(str(tmp_path)) == ("e.npz", ["m.npz"], str(tmp_path / "representation"),
                                              "hopper")
     run["representation"] = "/elsewhere/rep"  # an artifact the run reused comes first
