@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from reprdice.rollouts import Rollout, record_rollout
 from reprdice.algos.representation import META_FILE
+from reprdice.rollouts import Rollout, record_rollout
 from reprdice.training.loop import INLINE_REPRESENTATION
 from reprdice.training.sinks import MetricSink
 
