@@ -15,8 +15,10 @@ ValueDICE code calls the "weighted softmax", and it cannot overflow.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -283,6 +285,26 @@ def dice_step(update_order: str, losses: DiceLosses, dual_params: Sequence[nn.Pa
         objective, _, policy_penalty, _ = losses(False, True)
     descend(policy_penalty - objective, policy_params, policy_optimizer)
     return metrics
+
+
+class MinMaxUpdate:
+    """``update(batch)`` of a DICE learner, from the learner's ``_losses(batch, dual,
+    policy)`` (a :data:`DiceLosses` once given its batch), ``dual_parameters()``,
+    ``dual_optimizer``, ``actor``, ``actor_optimizer``, ``noise``, ``updates`` and a
+    config with ``update_order``, ``dual_steps``, ``actor_lr`` and ``actor_lr_decay_steps``.
+    """
+
+    def update(self, batch: Any) -> dict[str, torch.Tensor]:
+        c = self.config
+        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
+        self.updates += 1
+        # dual_steps > 1: the dual's first steps on this batch and fresh ones, its last
+        # step (and the policy's) on the last batch.
+        batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
+        losses = [functools.partial(self._losses, b) for b in batches]
+        return dice_step(c.update_order, losses[-1], self.dual_parameters(),
+                         list(self.actor.parameters()), self.dual_optimizer,
+                         self.actor_optimizer, self.noise, losses[:-1])
 
 
 def minmax_step(objective: torch.Tensor, dual_penalty: torch.Tensor,

@@ -62,7 +62,6 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -72,10 +71,10 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_dual_steps, check_initial_states,
-                                 check_penalty_target, check_update_order, dice_objective,
-                                 dice_step, gradient_norm_penalty, input_gradient, interpolate,
-                                 relu_mlp_input_gradient, schedule_lr)
+from reprdice.algos.dice import (MinMaxUpdate, check_decay_steps, check_dual_steps,
+                                 check_initial_states, check_penalty_target, check_update_order,
+                                 dice_objective, gradient_norm_penalty, input_gradient,
+                                 interpolate, relu_mlp_input_gradient)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
                                            pretrain)
 from reprdice.algos.valuedice import q_network
@@ -224,7 +223,7 @@ class _FeatureTables:
                 self.mu.index_select(0, index) @ theta, self.mu_next.index_select(0, index) @ theta)
 
 
-class ReprValueDICE:
+class ReprValueDICE(MinMaxUpdate):
     def __init__(self, config: ReprValueDICEConfig, data: ImitationData,
                  representation: Representation | None, seed: int, device: torch.device,
                  representation_source: str | None = None) -> None:
@@ -248,8 +247,7 @@ class ReprValueDICE:
             self.f = q_network(obs_dim, data.act_dim, config.f_hidden).to(device)
         self.omega = nn.Parameter(torch.zeros(feature_dim, device=device))
         self.theta_raw = nn.Parameter(torch.zeros(feature_dim, device=device))
-        self.dual_optimizer = adam([self.omega, self.theta_raw, *self.f.parameters()],
-                                   lr=config.dual_lr)
+        self.dual_optimizer = adam(self.dual_parameters(), lr=config.dual_lr)
         self.actor_optimizer = adam(self.actor.parameters(), lr=config.actor_lr)
         self.noise = torch_generator(seed, 10, device)
         self.updates = 0  # updates made, for the actor's learning-rate schedule
@@ -331,17 +329,12 @@ class ReprValueDICE:
 
     def update(self, batch: tuple[torch.Tensor, Batch]) -> dict[str, torch.Tensor]:
         self._ensure_representation()
-        c = self.config
-        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
-        self.updates += 1
-        # dual_steps > 1: the dual's first steps on this batch and fresh ones, its last
-        # step (and the policy's) on the last batch.
-        batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
-        losses = [functools.partial(self._losses, b) for b in batches]
-        return dice_step(c.update_order, losses[-1],
-                         [self.omega, self.theta_raw, *self.f.parameters()],
-                         list(self.actor.parameters()), self.dual_optimizer,
-                         self.actor_optimizer, self.noise, losses[:-1])
+        metrics = super().update(batch)
+        metrics["reprvaluedice/omega_norm"] = self.omega.detach().norm()  # after the step
+        return metrics
+
+    def dual_parameters(self) -> list[nn.Parameter]:
+        return [self.omega, self.theta_raw, *self.f.parameters()]
 
     def _losses(self, batch: tuple[torch.Tensor, Batch], dual: bool, policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
@@ -383,8 +376,7 @@ class ReprValueDICE:
         q_init = q_next if reuse else repr_q(f_values[2 * n:], phi_omega_policy[n:], arg_s)
         objective, metrics = dice_objective(q_expert, q_next, q_init, c.gamma)
         metrics.update({"reprvaluedice/orthogonal_reg": orthogonal.detach(),
-                        "reprvaluedice/log_argument_min": arg_s.detach().min(),
-                        "reprvaluedice/omega_norm": self.omega.detach().norm()})
+                        "reprvaluedice/log_argument_min": arg_s.detach().min()})
         if penalty is not None:
             metrics.update({
                 "reprvaluedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),

@@ -34,16 +34,15 @@ No entropy term (the reference computes the SAC temperature but never uses it in
 
 from __future__ import annotations
 
-import functools
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (check_decay_steps, check_dual_steps, check_initial_states,
-                                 check_penalty_target, check_update_order, dice_objective,
-                                 dice_step, gradient_penalty, interpolate, schedule_lr)
+from reprdice.algos.dice import (MinMaxUpdate, check_decay_steps, check_dual_steps,
+                                 check_initial_states, check_penalty_target, check_update_order,
+                                 dice_objective, gradient_penalty, interpolate)
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
@@ -109,7 +108,7 @@ def q_network(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> torch.nn.S
     return orthogonal_init_(net)
 
 
-class ValueDICE:
+class ValueDICE(MinMaxUpdate):
     def __init__(self, config: ValueDICEConfig, normalizer: Normalizer,
                  expert: TransitionSampler, replay: TransitionSampler | None,
                  obs_dim: int, act_dim: int, seed: int, device: torch.device) -> None:
@@ -140,17 +139,12 @@ class ValueDICE:
     def next_batch(self) -> tuple[Batch, Batch | None]:
         return self.expert.sample(), self.replay.sample() if self.replay is not None else None
 
-    def update(self, batch: tuple[Batch, Batch | None]) -> dict[str, torch.Tensor]:
-        c = self.config
-        schedule_lr(self.actor_optimizer, c.actor_lr, self.updates, c.actor_lr_decay_steps)
-        self.updates += 1
-        # dual_steps > 1: the dual's first steps on this batch and fresh ones, its last
-        # step (and the policy's) on the last batch.
-        batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
-        losses = [functools.partial(self._losses, b) for b in batches]
-        return dice_step(c.update_order, losses[-1],
-                         list(self.q.parameters()), list(self.actor.parameters()),
-                         self.q_optimizer, self.actor_optimizer, self.noise, losses[:-1])
+    @property
+    def dual_optimizer(self) -> torch.optim.Optimizer:
+        return self.q_optimizer
+
+    def dual_parameters(self) -> list[torch.nn.Parameter]:
+        return list(self.q.parameters())
 
     def _losses(self, batch: tuple[Batch, Batch | None], dual: bool, policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
