@@ -4,6 +4,8 @@
     python benchmarks/reproduce.py --budget full            # 4 tasks x 5 seeds, paper sizes
     python benchmarks/reproduce.py --table-only             # report what has finished
     python benchmarks/reproduce.py --algos bc --set bc.lr=1e-5 --out runs/ablation/bc-lr1e-5
+    python benchmarks/reproduce.py --algos reprdice --experiments 1 --set representation.steps=0 \
+        --out runs/ablation/untrained-representation   # phi, mu left at their initialisation
 
 Experiment 1 (paper Fig. 3): expert data only, 1 trajectory (3 for Ant); BC, ValueDICE and
 ReprValueDICE (representation pre-trained on the same expert data).
@@ -45,13 +47,14 @@ import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 TASKS = ("halfcheetah", "hopper", "walker2d", "ant")
+REPRESENTATION = "representation"  # the --set prefix of the representation config
 EXPERT_EPISODES = {"ant": 3}  # every other task: 1
 MEDIUM_FACTOR = 40
 
@@ -159,7 +162,7 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
     a run that would reuse it is scheduled (:func:`stale_representations` lists them)."""
     from reprdice.experts.collect import ensure_dataset
 
-    budget = BUDGETS[args.budget]
+    budget = with_representation_overrides(BUDGETS[args.budget], args.overrides)
     pretrains, trains = [], []
     for task in args.tasks:
         if args.expert_dataset is None:
@@ -227,10 +230,14 @@ def run_config(job: Job, budget: Budget) -> "RunConfig":
 
 def parse_overrides(values: list[str]) -> dict[str, dict[str, str]]:
     """``ALGO.FIELD=VALUE`` strings -> {algo: {field: value}}, each checked against the
-    algorithm's config (ValueError with the reason otherwise)."""
+    algorithm's config (ValueError with the reason otherwise). ``representation.FIELD``
+    overrides the config of the grid's pre-trained representations
+    (:func:`with_representation_overrides`)."""
     from reprdice.algos import make_config
+    from reprdice.algos.base import config_from_dict
+    from reprdice.algos.representation import RepresentationConfig
 
-    algos = sorted({algo for _, algo, _, _ in GRID})
+    algos = sorted({algo for _, algo, _, _ in GRID} | {REPRESENTATION})
     overrides: dict[str, dict[str, str]] = {}
     for value in values:
         name, sep, setting = value.partition("=")
@@ -242,8 +249,21 @@ def parse_overrides(values: list[str]) -> dict[str, dict[str, str]]:
                              f"(grid: {', '.join(algos)})")
         overrides.setdefault(algo, {})[field_name] = setting
     for algo, fields in overrides.items():
-        make_config(algo, fields)  # unknown field or bad value: ValueError naming it
+        # unknown field or bad value: ValueError naming it
+        if algo == REPRESENTATION:
+            config_from_dict(RepresentationConfig, fields)
+        else:
+            make_config(algo, fields)
     return overrides
+
+
+def with_representation_overrides(budget: Budget, overrides: dict[str, dict[str, str]]
+                                  ) -> Budget:
+    """``budget`` with the ``representation.FIELD`` overrides in its representation config:
+    the grid's representations are pre-trained with them, and one made without them counts
+    as stale (:func:`stale_representation`)."""
+    extra = overrides.get(REPRESENTATION, {})
+    return replace(budget, repr_overrides={**budget.repr_overrides, **extra}) if extra else budget
 
 
 def clashing_runs(jobs: list[Job], budget: Budget) -> list[str]:
@@ -259,7 +279,7 @@ def clashing_runs(jobs: list[Job], budget: Budget) -> list[str]:
     return clashes
 
 
-def execute(job: Job, budget_name: str) -> str:
+def execute(job: Job, budget: Budget) -> str:
     """Run one job in this process (a worker of the pool), on one torch thread."""
     import torch
 
@@ -268,7 +288,6 @@ def execute(job: Job, budget_name: str) -> str:
     from reprdice.training import JsonlSink, train
 
     torch.set_num_threads(1)
-    budget = BUDGETS[budget_name]
     started = time.perf_counter()
     aux = (job.medium,) if job.medium else ()
     if job.kind == "pretrain":
@@ -521,7 +540,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="ALGO.FIELD=VALUE",
                         help="override a field of one algorithm's config in every run of the "
-                             "grid, e.g. --set bc.lr=1e-5 (repeatable; needs --out)")
+                             "grid, e.g. --set bc.lr=1e-5, or of the grid's representations, "
+                             "e.g. --set representation.steps=0 (repeatable; needs --out)")
     parser.add_argument("--table-only", action="store_true", help="run nothing, report")
     parser.add_argument("--rerun-stale", action="store_true",
                         help="run again the finished runs made with another config than the "
@@ -540,6 +560,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--set needs --out: a grid with overrides lives apart from the default one")
     if (args.expert_dataset or args.medium_dataset) and len(args.tasks) != 1:
         parser.error("--expert-dataset / --medium-dataset need exactly one --tasks")
+    budget = with_representation_overrides(BUDGETS[args.budget], args.overrides)
     root = (args.out or runs_dir() / "reproduce" / args.budget).resolve()
     root.mkdir(parents=True, exist_ok=True)
     if not args.table_only:
@@ -556,14 +577,14 @@ def main(argv: list[str] | None = None) -> int:
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
             # Representations before the runs that reuse them.
             for stage in (pretrains, [j for j in jobs if j.kind == "train"]):
-                for message in pool.map(execute, stage, [args.budget] * len(stage)):
+                for message in pool.map(execute, stage, [budget] * len(stage)):
                     print(message, flush=True)
     stale: dict[str, list[str]] = {}
-    results = collect_results(root, stale, BUDGETS[args.budget])
+    results = collect_results(root, stale, budget)
     for statistic in STATISTICS:
         print_table(results, args.tasks, statistic, tuple(args.experiments))
     print_run_time(results)
-    stale_reprs = stale_representations(root, BUDGETS[args.budget])
+    stale_reprs = stale_representations(root, budget)
     if stale_reprs:
         print(f"\n{len(stale_reprs)} representation(s) made with another config than "
               "the grid's; they and the runs that reuse them are not run (move them away to "

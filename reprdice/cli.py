@@ -262,9 +262,11 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if (out / META_FILE).exists():
         raise RunError(f"{out} already holds a representation; choose another --out or delete it")
-    for name in ("steps", "expert_episodes", "log_every", "checkpoint_every"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be at least 1")
+    # --steps 0 writes the untrained phi, mu: the control of an ablation.
+    for name, least in (("steps", 0), ("expert_episodes", 1), ("log_every", 1),
+                        ("checkpoint_every", 1)):
+        if getattr(args, name) < least:
+            raise ValueError(f"--{name.replace('_', '-')} must be at least {least}")
     if args.checkpoint_every % args.log_every:
         raise ValueError(f"--checkpoint-every ({args.checkpoint_every}) must be a multiple of "
                          f"--log-every ({args.log_every})")

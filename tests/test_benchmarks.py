@@ -309,6 +309,44 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     assert [job.seed for job in reproduce.plan(later, tmp_path)] == [3, 4]
 
 
+def test_representation_overrides_reach_the_grid_representations(tmp_path):
+    import argparse
+    import json
+    from dataclasses import asdict
+
+    reproduce = _load_benchmark("reproduce")
+    overrides = reproduce.parse_overrides(["representation.steps=0", "reprdice.actor_lr=1e-4"])
+    assert overrides == {"representation": {"steps": "0"}, "reprdice": {"actor_lr": "1e-4"}}
+    for bad, reason in [("representation.stepz=0", "unknown RepresentationConfig field"),
+                        ("representation.steps=-1", "steps must be at least 0")]:
+        with pytest.raises(ValueError, match=reason):
+            reproduce.parse_overrides([bad])
+    tiny = reproduce.BUDGETS["tiny"]
+    budget = reproduce.with_representation_overrides(tiny, overrides)
+    assert reproduce.with_representation_overrides(tiny, {"bc": {"lr": "1"}}) is tiny
+    for setting in reproduce.SETTINGS:
+        config = reproduce.representation_config(budget, setting)
+        assert config.steps == 0  # the override, over the budget's 100
+        assert config.feature_dim == 32  # the budget's own fields stay
+    # A representation the grid made without the override is stale there, not reused.
+    made = tmp_path / "representations" / "hopper" / "expert" / "seed0"
+    made.mkdir(parents=True)
+    saved = json.loads(json.dumps(asdict(reproduce.representation_config(tiny, "expert"))))
+    (made / "representation.json").write_text(json.dumps({"config": saved}))
+    assert reproduce.stale_representations(tmp_path, budget) == {str(made): ["steps"]}
+    assert reproduce.stale_representations(tmp_path, tiny) == {}
+    expert = tmp_path / "expert.npz"
+    save_dataset(linear_system_episodes(1, 60, seed=0), expert)
+    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+                              experiments=["1"], algos=["reprdice"], expert_dataset=str(expert),
+                              medium_dataset=None, rerun_stale=False, overrides=overrides)
+    assert reproduce.plan(args, tmp_path) == []
+    # The reprdice run itself gets only its own algorithm's overrides.
+    made.joinpath("representation.json").unlink()
+    pretrain_job, train_job = reproduce.plan(args, tmp_path)
+    assert (pretrain_job.kind, train_job.overrides) == ("pretrain", (("actor_lr", "1e-4"),))
+
+
 def test_reproduce_refuses_overrides_without_their_own_grid():
     result = subprocess.run([sys.executable, "benchmarks/reproduce.py", "--set", "bc.lr=1e-5",
                              "--table-only"], cwd=ROOT, capture_output=True, text=True,

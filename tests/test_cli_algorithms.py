@@ -60,6 +60,15 @@ def test_pretrain_then_train_reprdice_reusing_the_artifact(files, capsys):
     error = capsys.readouterr().err
     assert "--checkpoint-every (15) must be a multiple of --log-every (10)" in error
     assert "Traceback" not in error and not Path(files["tmp"], "rep2").exists()
+    # --steps 0: the untrained phi, mu (an ablation's control), with its diagnostics.
+    assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
+                 "--steps", "0", "--out", f"{files['tmp']}/rep0", "--quiet", *TINY_REPR]) == 0
+    assert "ranking accuracy" in capsys.readouterr().out
+    assert json.loads(Path(files["tmp"], "rep0", "representation.json").read_text())[
+        "config"]["steps"] == 0
+    assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
+                 "--steps", "-1", "--out", f"{files['tmp']}/rep3", "--quiet"]) == 2
+    assert "--steps must be at least 0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("algo", ["valuedice", "demodice", "dwbc"])

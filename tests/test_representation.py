@@ -77,6 +77,29 @@ def test_short_pretraining_ranks_true_next_states_of_a_linear_gaussian_system():
     assert losses[-1] < losses[0]
 
 
+def test_zero_steps_writes_the_untrained_representation_with_its_diagnostics(tmp_path):
+    # The control of the "does pre-training matter" ablation: phi, mu at their
+    # initialisation, saved like any artifact, whose diagnostics say it ranks at chance.
+    dataset = linear_system_episodes(4, 200, seed=0, obs_dim=2, act_dim=1, noise=0.1,
+                                     terminate_first=False, expert=False)
+    data = ImitationData("linear", dataset)
+    config = RepresentationConfig(feature_dim=32, hidden=(64, 64), batch_size=128, steps=0,
+                                  holdout_fraction=0.1)
+    sink = MemorySink()
+    pretrain(data, config, seed=0, sink=sink, out=tmp_path)
+    untrained = make_learner(data, config, seed=0, device="cpu")
+    loaded = Representation.load(tmp_path)
+    assert loaded.diagnostics == pytest.approx(
+        {k: float(v) for k, v in untrained.diagnostics().items()})
+    assert abs(loaded.diagnostics["repr/ranking_accuracy"] - 0.5) < 0.15
+    assert [r["step"] for r in sink.records] == [0]
+    assert loaded.provenance["steps"] == 0
+    for name, value in untrained.nets.state_dict().items():
+        torch.testing.assert_close(loaded.nets.state_dict()[name], value)
+    with pytest.raises(ValueError, match="steps must be at least 0"):
+        RepresentationConfig(steps=-1)
+
+
 def test_bfloat16_pretraining_also_learns_the_linear_gaussian_dynamics():
     dataset = linear_system_episodes(4, 200, seed=0, obs_dim=2, act_dim=1, noise=0.1,
                                      terminate_first=False, expert=False)

@@ -109,6 +109,9 @@ class RepresentationConfig:
         check_precision(self.precision)
         if self.batch_size < 2:
             raise ValueError("batch_size must be at least 2 (negatives are the other rows)")
+        if self.steps < 0:
+            raise ValueError(f"steps must be at least 0 (0: untrained phi, mu, a control), "
+                             f"got {self.steps}")
         if self.negatives not in NEGATIVE_SOURCES:
             raise ValueError(f"negatives must be one of {', '.join(NEGATIVE_SOURCES)}, "
                              f"got {self.negatives!r}")
@@ -397,6 +400,12 @@ def pretrain(data: ImitationData, config: RepresentationConfig, seed: int = 0,
     started = time.perf_counter()
     sums: dict[str, torch.Tensor] = {}
     count = 0
+    if config.steps == 0:
+        # Untrained phi, mu (the control of an ablation): the artifact still carries its
+        # diagnostics, which then say how an untrained representation ranks next states.
+        diagnostics = {k: float(v) for k, v in learner.diagnostics().items()}
+        if sink is not None and diagnostics:
+            sink.log(0, diagnostics)
     for step in range(start_step + 1, config.steps + 1):
         for key, value in learner.update(learner.next_batch()).items():
             sums[key] = sums[key] + value if key in sums else value.clone()
