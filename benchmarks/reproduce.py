@@ -335,7 +335,9 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # the DICE dual and policy stepped simultaneously
     "update_order": lambda saved: "simultaneous",
     # and the dual stepped once per update
-    "dual_steps": lambda saved: 1}
+    "dual_steps": lambda saved: 1,
+    # and the policy was the actor's last iterate
+    "actor_average": lambda saved: 0.0}
 
 
 def stale_fields(run: Path) -> list[str]:

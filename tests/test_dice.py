@@ -488,3 +488,60 @@ def test_decayed_actor_lr_reaches_zero_and_survives_a_checkpoint(name):
     for _ in range(3):
         constant.update(constant.next_batch())
     assert constant.actor_optimizer.param_groups[0]["lr"] == 1e-5
+
+
+def test_average_into_follows_the_warm_up_then_the_decay():
+    from reprdice.algos.dice import average_into
+
+    average, current = nn.Linear(1, 1, bias=False), nn.Linear(1, 1, bias=False)
+    with torch.no_grad():
+        average.weight.fill_(0.0)
+        current.weight.fill_(1.0)
+    average_into(average, current, decay=0.99, updates=0)  # d = min(0.99, 1/10)
+    assert average.weight.item() == pytest.approx(0.9)
+    average_into(average, current, decay=0.5, updates=100)  # d = min(0.5, 101/110)
+    assert average.weight.item() == pytest.approx(0.95)
+    with torch.no_grad():
+        current.weight.fill_(3.0)
+    average_into(average, current, decay=0.9, updates=10**6)  # d = 0.9
+    assert average.weight.item() == pytest.approx(0.9 * 0.95 + 0.1 * 3.0)
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_averaged_actor_leaves_training_alone_acts_and_survives_a_checkpoint(name):
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="actor_average must be in"):
+            _dice_learner(name, actor_average=bad)
+    plain, averaged = _dice_learner(name), _dice_learner(name, actor_average=0.9)
+    assert plain.averaged_actor is None and plain.acting_actor() is plain.actor
+    # Averaging changes nothing in training: the same metrics and last iterates.
+    expected = [p.detach().clone() for p in averaged.actor.parameters()]
+    for step in range(4):
+        assert run(plain, 1) == run(averaged, 1)
+        # ...and the average is the hand-rolled one of the iterates.
+        d = min(0.9, (1 + step) / (10 + step))
+        expected = [d * e + (1 - d) * p.detach() for e, p in zip(expected, averaged.actor.parameters())]
+    for a, b in zip(plain.actor.parameters(), averaged.actor.parameters()):
+        torch.testing.assert_close(a, b)
+    for e, p in zip(expected, averaged.averaged_actor.parameters()):
+        torch.testing.assert_close(e, p)
+    assert not any(p.requires_grad for p in averaged.averaged_actor.parameters())
+    # The policy acts with the average, not the last iterate.
+    observations = np.zeros((3, averaged.policy().obs_dim), np.float32)
+    observations[:, 0] = (1.0, -1.0, 0.5)
+    with torch.no_grad():
+        inputs = torch.as_tensor(averaged.normalizer(np.concatenate(
+            [observations, np.zeros((3, 1), np.float32)], axis=1)))
+        want = averaged.averaged_actor.deterministic(inputs).numpy()
+        last = averaged.actor.deterministic(inputs).numpy()
+    np.testing.assert_allclose(averaged.policy().act(observations), want, rtol=1e-6)
+    assert not np.allclose(want, last)
+    # A checkpoint carries the average: a resumed run goes on as the uninterrupted one.
+    buffer = io.BytesIO()
+    torch.save(averaged.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = _dice_learner(name, actor_average=0.9)
+    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    assert run(resumed, 2) == run(averaged, 2)
+    for a, b in zip(resumed.averaged_actor.parameters(), averaged.averaged_actor.parameters()):
+        torch.testing.assert_close(a, b)

@@ -15,6 +15,7 @@ ValueDICE code calls the "weighted softmax", and it cannot overflow.
 from __future__ import annotations
 
 import contextlib
+import copy
 import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
@@ -61,6 +62,28 @@ def check_dual_steps(dual_steps: int) -> None:
     several critic steps per generator step), at that many times the dual's work."""
     if dual_steps < 1:
         raise ValueError(f"dual_steps must be >= 1, got {dual_steps}")
+
+
+def check_actor_average(decay: float) -> None:
+    """0: the policy is the actor's last iterate (the reference). d in (0, 1): the policy is
+    an exponential moving average of the actor's weights with decay d (Polyak averaging,
+    :func:`average_into`). In a min-max game the averaged iterate settles where the last
+    one cycles; the DICE actors' last iterates cycle (toy linear system, session 12: action
+    MSE swinging between 1.5e-3 and 1.1e-2 over 20k updates, against 1.2e-3 for the 0.999
+    average)."""
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"actor_average must be in [0, 1) (0: no averaging), got {decay}")
+
+
+def average_into(average: nn.Module, current: nn.Module, decay: float, updates: int) -> None:
+    """average <- d average + (1 - d) current, parameter by parameter, with
+    d = min(decay, (1 + updates) / (10 + updates)): the early averages follow the actor
+    instead of holding on to its initialisation (TensorFlow's ExponentialMovingAverage
+    with num_updates)."""
+    d = min(decay, (1.0 + updates) / (10.0 + updates))
+    with torch.no_grad():
+        for kept, new in zip(average.parameters(), current.parameters()):
+            kept.lerp_(new, 1.0 - d)
 
 
 def check_decay_steps(decay_steps: int) -> None:
@@ -291,8 +314,32 @@ class MinMaxUpdate:
     """``update(batch)`` of a DICE learner, from the learner's ``_losses(batch, dual,
     policy)`` (a :data:`DiceLosses` once given its batch), ``dual_parameters()``,
     ``dual_optimizer``, ``actor``, ``actor_optimizer``, ``noise``, ``updates`` and a
-    config with ``update_order``, ``dual_steps``, ``actor_lr`` and ``actor_lr_decay_steps``.
+    config with ``update_order``, ``dual_steps``, ``actor_lr``, ``actor_lr_decay_steps``
+    and ``actor_average``. The learner calls :meth:`_start_averaging` once its actor is
+    built, and acts with :meth:`acting_actor`.
     """
+
+    averaged_actor: nn.Module | None = None
+
+    def _start_averaging(self) -> None:
+        """The averaged actor (:func:`check_actor_average`), a copy of the actor that no
+        optimiser sees; None without averaging."""
+        self.averaged_actor = None
+        if self.config.actor_average:
+            self.averaged_actor = copy.deepcopy(self.actor).requires_grad_(False)
+
+    def acting_actor(self) -> nn.Module:
+        """The actor the policy acts with: the averaged one, or the last iterate."""
+        return self.averaged_actor if self.averaged_actor is not None else self.actor
+
+    def _averaging_state(self) -> dict[str, Any]:
+        if self.averaged_actor is None:
+            return {}
+        return {"averaged_actor": self.averaged_actor.state_dict()}
+
+    def _load_averaging_state(self, state: dict[str, Any]) -> None:
+        if self.averaged_actor is not None:
+            self.averaged_actor.load_state_dict(state["averaged_actor"])
 
     def update(self, batch: Any) -> dict[str, torch.Tensor]:
         c = self.config
@@ -302,9 +349,12 @@ class MinMaxUpdate:
         # step (and the policy's) on the last batch.
         batches = [batch] + [self.next_batch() for _ in range(c.dual_steps - 1)]
         losses = [functools.partial(self._losses, b) for b in batches]
-        return dice_step(c.update_order, losses[-1], self.dual_parameters(),
-                         list(self.actor.parameters()), self.dual_optimizer,
-                         self.actor_optimizer, self.noise, losses[:-1])
+        metrics = dice_step(c.update_order, losses[-1], self.dual_parameters(),
+                            list(self.actor.parameters()), self.dual_optimizer,
+                            self.actor_optimizer, self.noise, losses[:-1])
+        if self.averaged_actor is not None:
+            average_into(self.averaged_actor, self.actor, c.actor_average, self.updates - 1)
+        return metrics
 
 
 def minmax_step(objective: torch.Tensor, dual_penalty: torch.Tensor,

@@ -71,10 +71,10 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, check_decay_steps, check_dual_steps,
-                                 check_initial_states, check_penalty_target, check_update_order,
-                                 dice_objective, gradient_norm_penalty, input_gradient,
-                                 interpolate, relu_mlp_input_gradient)
+from reprdice.algos.dice import (MinMaxUpdate, check_actor_average, check_decay_steps,
+                                 check_dual_steps, check_initial_states, check_penalty_target,
+                                 check_update_order, dice_objective, gradient_norm_penalty,
+                                 input_gradient, interpolate, relu_mlp_input_gradient)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
                                            pretrain)
 from reprdice.algos.valuedice import q_network
@@ -104,6 +104,10 @@ class ReprValueDICEConfig:
     """0: the actor's learning rate stays ``actor_lr`` (the reference). N > 0: it falls from
     ``actor_lr`` to 0 along a half cosine over the first N updates
     (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
+    actor_average: float = 0.0
+    """0: the policy is the actor's last iterate (the reference); d in (0, 1): an exponential
+    moving average of the actor's weights with decay d, e.g. 0.999
+    (:func:`reprdice.algos.dice.check_actor_average`)."""
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty."""
     gradient_penalty_target: float = 1.0
@@ -160,6 +164,7 @@ class ReprValueDICEConfig:
         check_precision(self.precision)
         check_initial_states(self.initial_states)
         check_decay_steps(self.actor_lr_decay_steps)
+        check_actor_average(self.actor_average)
         check_penalty_target(self.gradient_penalty_target)
         check_update_order(self.update_order)
         check_dual_steps(self.dual_steps)
@@ -251,6 +256,7 @@ class ReprValueDICE(MinMaxUpdate):
         self.actor_optimizer = adam(self.actor.parameters(), lr=config.actor_lr)
         self.noise = torch_generator(seed, 10, device)
         self.updates = 0  # updates made, for the actor's learning-rate schedule
+        self._start_averaging()
         self.representation: Representation | None = None
         self.features: DynamicsRepresentation | None = None  # phi, mu on self.normalizer's inputs
         self.tables: _FeatureTables | None = None
@@ -385,7 +391,8 @@ class ReprValueDICE(MinMaxUpdate):
         return objective, penalty, c.orthogonal_reg * orthogonal, metrics
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.actor, self.normalizer, absorbing=True, device=self.device)
+        return ActorPolicy(self.acting_actor(), self.normalizer, absorbing=True,
+                           device=self.device)
 
     def inline_representation(self) -> Representation | None:
         """The representation this learner pre-trained itself, or None when it reuses an
@@ -403,7 +410,8 @@ class ReprValueDICE(MinMaxUpdate):
                  "dual_optimizer": self.dual_optimizer.state_dict(),
                  "actor_optimizer": self.actor_optimizer.state_dict(),
                  "expert_sampler": self.expert.state_dict(), "noise": self.noise.get_state(),
-                 "normalizer": self.normalizer.state_dict(), "updates": self.updates}
+                 "normalizer": self.normalizer.state_dict(), "updates": self.updates,
+                 **self._averaging_state()}
         if self.representation_source is None:  # inline: the checkpoint must carry it
             state["representation"] = self.representation.to_state()
         return state
@@ -421,3 +429,4 @@ class ReprValueDICE(MinMaxUpdate):
         self.expert.load_state_dict(state["expert_sampler"])
         self.noise.set_state(state["noise"])
         self.updates = int(state.get("updates", 0))  # absent from older checkpoints
+        self._load_averaging_state(state)

@@ -40,9 +40,10 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, check_decay_steps, check_dual_steps,
-                                 check_initial_states, check_penalty_target, check_update_order,
-                                 dice_objective, gradient_penalty, interpolate)
+from reprdice.algos.dice import (MinMaxUpdate, check_actor_average, check_decay_steps,
+                                 check_dual_steps, check_initial_states, check_penalty_target,
+                                 check_update_order, dice_objective, gradient_penalty,
+                                 interpolate)
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
@@ -65,6 +66,10 @@ class ValueDICEConfig:
     """0: the actor's learning rate stays ``actor_lr`` (the reference). N > 0: it falls from
     ``actor_lr`` to 0 along a half cosine over the first N updates
     (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
+    actor_average: float = 0.0
+    """0: the policy is the actor's last iterate (the reference); d in (0, 1): an exponential
+    moving average of the actor's weights with decay d, e.g. 0.999
+    (:func:`reprdice.algos.dice.check_actor_average`)."""
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty on Q."""
     gradient_penalty_target: float = 1.0
@@ -98,6 +103,7 @@ class ValueDICEConfig:
         check_update_order(self.update_order)
         check_dual_steps(self.dual_steps)
         check_decay_steps(self.actor_lr_decay_steps)
+        check_actor_average(self.actor_average)
         check_penalty_target(self.gradient_penalty_target)
 
 
@@ -122,6 +128,7 @@ class ValueDICE(MinMaxUpdate):
         self.actor_optimizer = adam(self.actor.parameters(), lr=config.actor_lr)
         self.noise = torch_generator(seed, 10, device)
         self.updates = 0  # updates made, for the actor's learning-rate schedule
+        self._start_averaging()
 
     @classmethod
     def from_data(cls, data: ImitationData, config: ValueDICEConfig, seed: int,
@@ -196,7 +203,8 @@ class ValueDICE(MinMaxUpdate):
         return objective, penalty, c.orthogonal_reg * orthogonal, metrics
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.actor, self.normalizer, absorbing=True, device=self.device)
+        return ActorPolicy(self.acting_actor(), self.normalizer, absorbing=True,
+                           device=self.device)
 
     def state_dict(self) -> dict[str, Any]:
         return {"config": asdict(self.config), "actor": self.actor.state_dict(),
@@ -205,7 +213,7 @@ class ValueDICE(MinMaxUpdate):
                 "expert_sampler": self.expert.state_dict(),
                 "replay_sampler": self.replay.state_dict() if self.replay is not None else None,
                 "noise": self.noise.get_state(), "normalizer": self.normalizer.state_dict(),
-                "updates": self.updates}
+                "updates": self.updates, **self._averaging_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -217,3 +225,4 @@ class ValueDICE(MinMaxUpdate):
             self.replay.load_state_dict(state["replay_sampler"])
         self.noise.set_state(state["noise"])
         self.updates = int(state.get("updates", 0))  # absent from older checkpoints
+        self._load_averaging_state(state)
