@@ -14,7 +14,8 @@ Rows: the default configs; "pretrain (aux: ...)" is pre-training once auxiliary 
 ``initial_states="next_states"`` (initial states from the batch's next states, reusing a');
 the "reprdice (GP on ...)" row flips ``penalize_features`` (the default row penalises
 what the config's default says); "(alternating)" rows use ``update_order="alternating"``
-(the dual steps first, then the policy on a second pass).
+(the dual steps first, then the policy on a second pass); "(5 dual steps)" uses
+``dual_steps=5`` (four dual-only steps on batches of their own before the joint one).
 Under load, 2 threads collapse (each OpenMP barrier waits for a descheduled thread); the
 2-thread rows only mean something on idle cores.
 
@@ -150,7 +151,8 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
             "reprdice (alternating)": lambda: reprdice(update_order="alternating"),
             "valuedice": valuedice,
             "valuedice (s0 = next states)": lambda: valuedice(initial_states="next_states"),
-            "valuedice (alternating)": lambda: valuedice(update_order="alternating")}
+            "valuedice (alternating)": lambda: valuedice(update_order="alternating"),
+            "valuedice (5 dual steps)": lambda: valuedice(dual_steps=5)}
 
 
 def measure(learner, seconds: float) -> tuple[float, float, float]:
