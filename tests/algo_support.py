@@ -1,48 +1,15 @@
 """Tiny data and configs shared by the algorithm tests (imported by them, not a test module).
 
-Episodes come from a noisy linear system with a linear "expert" controller, shaped like the
-hopper task (11 observation and 3 action features) so the same files also feed the CLI.
+Episodes come from the noisy linear system of :mod:`reprdice.data.synthetic`, shaped like
+the hopper task (11 observation and 3 action features) so the same files also feed the CLI.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from reprdice.algos.base import ImitationData
-from reprdice.data import EpisodeDataset
-
-OBS, ACT = 11, 3
-
-
-def linear_system_episodes(episodes: int, steps: int, seed: int, expert: bool = True,
-                           terminate_first: bool = True, noise: float = 0.05,
-                           obs_dim: int = OBS, act_dim: int = ACT) -> EpisodeDataset:
-    """s' = A s + B a + noise; expert actions a = tanh(K s), others uniform in [-1, 1].
-
-    The first episode ends by a true termination (so absorbing states appear) when
-    ``terminate_first``; the others are truncated by the time limit.
-    """
-    structure = np.random.default_rng(1234)  # the same dynamics for every dataset
-    a_matrix = 0.9 * np.linalg.qr(structure.normal(size=(obs_dim, obs_dim)))[0]
-    b_matrix = 0.5 * structure.normal(size=(obs_dim, act_dim))
-    gain = 0.5 * structure.normal(size=(act_dim, obs_dim)) / np.sqrt(obs_dim)
-    rng = np.random.default_rng(seed)
-    result = []
-    for i in range(episodes):
-        state = rng.normal(size=obs_dim)
-        states, actions = [state], []
-        for _ in range(steps):
-            action = np.tanh(gain @ state) if expert else rng.uniform(-1, 1, act_dim)
-            state = a_matrix @ state + b_matrix @ action + noise * rng.normal(size=obs_dim)
-            states.append(state)
-            actions.append(action)
-        terminated = terminate_first and i == 0
-        result.append({"observations": np.array(states, np.float32),
-                       "actions": np.array(actions, np.float32),
-                       "rewards": np.zeros(steps, np.float32),
-                       "terminated": terminated, "truncated": not terminated})
-    return EpisodeDataset.from_episodes(result, {"task": "hopper"})
+from reprdice.data.synthetic import linear_system_episodes
 
 
 def tiny_data(auxiliary: bool = True) -> ImitationData:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from algo_support import linear_system_episodes
@@ -353,3 +354,32 @@ def test_reproduce_refuses_overrides_without_their_own_grid():
                             timeout=120)
     assert result.returncode == 2
     assert "--set needs --out" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
+    toy = _load_benchmark("dice_toy")
+    assert toy.main(["bc:hidden=16,16", "valuedice:hidden=16,16:actor_hidden=16,16:dual_steps=2",
+                     "--steps", "40", "--every", "20", "--expert-steps", "60"]) == 0
+    out = capsys.readouterr().out
+    table = out[out.index("held-out action MSE"):].splitlines()
+    assert table[1].split() == ["run", "20", "40"]
+    rows = {line.split()[0]: line.split() for line in table[3:]}
+    assert set(rows) == {"bc:hidden=16,16", "valuedice:hidden=16,16:actor_hidden=16,16:dual_steps=2"}
+    for row in rows.values():
+        errors = [float(v) for v in row[1:3]]
+        assert all(0.0 < e < 10.0 for e in errors)  # finite, and a mean-action error
+    # The error is against the expert's own action, the one its demonstrations record.
+    from reprdice.data.synthetic import expert_action, linear_system_episodes
+
+    states = linear_system_episodes(1, 50, seed=3, terminate_first=False).episode(0)["observations"]
+    np.testing.assert_allclose(expert_action(states[:-1]),
+                               linear_system_episodes(1, 50, seed=3, terminate_first=False)
+                               .episode(0)["actions"], atol=1e-6)
+    for bad, reason in [("sac", "unknown algorithm 'sac'"), ("bc:lr", "expected FIELD=VALUE"),
+                        ("bc:lrr=1", "unknown BCConfig field")]:
+        with pytest.raises(SystemExit):
+            toy.main([bad])
+        assert reason in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        toy.main(["bc", "--steps", "10", "--every", "3"])
+    assert "--every must divide --steps" in capsys.readouterr().err
