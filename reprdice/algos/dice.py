@@ -68,9 +68,12 @@ def check_actor_average(decay: float) -> None:
     """0: the policy is the actor's last iterate (the reference). d in (0, 1): the policy is
     an exponential moving average of the actor's weights with decay d (Polyak averaging,
     :func:`average_into`). In a min-max game the averaged iterate settles where the last
-    one cycles; the DICE actors' last iterates cycle (toy linear system, session 12: action
-    MSE swinging between 1.5e-3 and 1.1e-2 over 20k updates, against 1.2e-3 for the 0.999
-    average)."""
+    one cycles, and the DICE actors' last iterates cycle (``benchmarks/dice_toy.py``).
+    Measured at the small budget, 3 seeds (benchmarks/results/2026-12-14/session12.md):
+    0.999 lifts Hopper's late level from 61.7 to 80.3 (ValueDICE) and 58.6 to 75.4
+    (ReprValueDICE) by removing its collapses, but lowers HalfCheetah's (40.2 to 34.4,
+    53.9 to 41.2), whose scores climb late in 10k updates, where a 1000-update average
+    lags."""
     if not 0.0 <= decay < 1.0:
         raise ValueError(f"actor_average must be in [0, 1) (0: no averaging), got {decay}")
 
