@@ -15,7 +15,9 @@ states and reuses a', see :func:`reprdice.algos.dice.check_initial_states`). The
 adds c_gp * GP(f_xi), the policy step c_orth * R_orth(pi); both gradients come from one graph,
 applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, ValueDICE's).
 The paper's Algorithm 1 alternates them: ``update_order="alternating"`` steps the dual
-first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`).
+first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`);
+``actor_average=d`` makes the policy an exponential moving average of the actor's weights
+(:func:`reprdice.algos.dice.check_actor_average`).
 
 - Positivity by construction: mu has a softplus head (mu >= 0) and theta = softplus(theta_raw)
   >= 0, so mu(s)^T theta + 1 - gamma >= 1 - gamma > 0 for every parameter value; nothing is

@@ -10,6 +10,8 @@ nu. With x = gamma Q(s', a') - Q(s, a) and a' ~ pi(.|s'), a0 ~ pi(.|s0)::
 gradients are read from one graph and applied simultaneously with separate Adam optimisers
 (Q: 1e-3, actor: 1e-5), as in the reference (``update_order="alternating"``: the dual
 steps first and the policy steps on the updated Q, :func:`reprdice.algos.dice.dice_step`).
+``actor_average=d`` makes the policy an exponential moving average of the actor's weights
+instead of its last iterate (:func:`reprdice.algos.dice.check_actor_average`).
 
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
