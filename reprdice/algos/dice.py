@@ -59,7 +59,11 @@ def check_dual_steps(dual_steps: int) -> None:
     """Dual steps per update: the first on the update's batch, each further one on a batch
     of its own, drawn in the update; the policy steps once, on the last dual step's batch.
     More than one keeps the dual nearer its best response to the current policy (WGAN's
-    several critic steps per generator step), at that many times the dual's work."""
+    several critic steps per generator step), at that many times the dual's work. With one,
+    the actor's last iterate cycles (``benchmarks/dice_toy.py``). Measured with ValueDICE
+    at the small budget, 3 seeds (benchmarks/results/2026-12-14/session12.md): 3 raise the
+    late level from 61.7 to 76.7 on Hopper and from 40.2 to 49.6 on HalfCheetah, and lower
+    the held-out action error on both (0.0137 to 0.0105, 0.0247 to 0.0230)."""
     if dual_steps < 1:
         raise ValueError(f"dual_steps must be >= 1, got {dual_steps}")
 
