@@ -24,6 +24,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from reprdice.policies import ActorPolicy
+
 # Added to input gradients before their norm, as in the ValueDICE code: keeps the norm's
 # own gradient finite where the input gradient is exactly zero.
 GRAD_EPS = float(torch.finfo(torch.float32).eps)
@@ -322,8 +324,9 @@ class MinMaxUpdate:
     policy)`` (a :data:`DiceLosses` once given its batch), ``dual_parameters()``,
     ``dual_optimizer``, ``actor``, ``actor_optimizer``, ``noise``, ``updates`` and a
     config with ``update_order``, ``dual_steps``, ``actor_lr``, ``actor_lr_decay_steps``
-    and ``actor_average``. The learner calls :meth:`_start_averaging` once its actor is
-    built, and acts with :meth:`acting_actor`.
+    and ``actor_average``, ``normalizer`` and ``device``. The learner calls
+    :meth:`_start_averaging` once its actor is built; :meth:`policy` acts with
+    :meth:`acting_actor`.
     """
 
     averaged_actor: nn.Module | None = None
@@ -338,6 +341,10 @@ class MinMaxUpdate:
     def acting_actor(self) -> nn.Module:
         """The actor the policy acts with: the averaged one, or the last iterate."""
         return self.averaged_actor if self.averaged_actor is not None else self.actor
+
+    def policy(self) -> ActorPolicy:
+        return ActorPolicy(self.acting_actor(), self.normalizer, absorbing=True,
+                           device=self.device)
 
     def _averaging_state(self) -> dict[str, Any]:
         if self.averaged_actor is None:

@@ -83,7 +83,6 @@ from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (DynamicsRepresentation, autocast, check_precision, make_actor,
                            orthogonal_regularization)
-from reprdice.policies import ActorPolicy
 
 # Rows of the feature tables computed per forward pass when they are built.
 _TABLE_CHUNK = 4096
@@ -391,10 +390,6 @@ class ReprValueDICE(MinMaxUpdate):
                 "reprvaluedice/gradient_penalty": penalty.detach()})
             penalty = c.gradient_penalty * penalty
         return objective, penalty, c.orthogonal_reg * orthogonal, metrics
-
-    def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.acting_actor(), self.normalizer, absorbing=True,
-                           device=self.device)
 
     def inline_representation(self) -> Representation | None:
         """The representation this learner pre-trained itself, or None when it reuses an

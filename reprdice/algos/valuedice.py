@@ -49,7 +49,6 @@ from reprdice.algos.dice import (MinMaxUpdate, check_actor_average, check_decay_
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
-from reprdice.policies import ActorPolicy
 
 
 @dataclass(frozen=True)
@@ -203,10 +202,6 @@ class ValueDICE(MinMaxUpdate):
                             "valuedice/gradient_penalty": penalty.detach()})
             penalty = c.gradient_penalty * penalty
         return objective, penalty, c.orthogonal_reg * orthogonal, metrics
-
-    def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.acting_actor(), self.normalizer, absorbing=True,
-                           device=self.device)
 
     def state_dict(self) -> dict[str, Any]:
         return {"config": asdict(self.config), "actor": self.actor.state_dict(),
