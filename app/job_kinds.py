@@ -180,7 +180,14 @@ class EvaluateConfig(_Config):
 
 def _field_from_action(action: argparse.Action) -> tuple[Any, Any]:
     """An argparse option as a pydantic (type, Field) pair."""
-    base: Any = action.type if callable(action.type) and action.type in (int, float, str) else str
+    from reprdice.cli import AtLeast
+
+    bounds: dict[str, Any] = {}
+    if isinstance(action.type, AtLeast):
+        base: Any = int
+        bounds["ge"] = action.type.least  # the CLI's minimum, refused at submission
+    else:
+        base = action.type if callable(action.type) and action.type in (int, float, str) else str
     if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
         base = bool
     if action.choices is not None:
@@ -190,10 +197,10 @@ def _field_from_action(action: argparse.Action) -> tuple[Any, Any]:
         default = list(action.default or [])
         return base, Field(default=default, description=action.help)
     if action.required:
-        return base, Field(description=action.help)
+        return base, Field(description=action.help, **bounds)
     if action.default is None:
-        return base | None, Field(default=None, description=action.help)
-    return base, Field(default=action.default, description=action.help)
+        return base | None, Field(default=None, description=action.help, **bounds)
+    return base, Field(default=action.default, description=action.help, **bounds)
 
 
 def model_from_command(command: str, model_name: str) -> type[BaseModel] | None:

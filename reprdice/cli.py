@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 DEMO_STEPS = 3000
 
@@ -39,6 +39,34 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     return {"dynamics": args.dynamics}
 
 
+class AtLeast:
+    """An argparse ``type``: an integer no smaller than ``least``.
+
+    argparse refuses a smaller value with one line naming the option, and the app's job
+    forms, built from these parsers, read ``least`` to refuse it at submission (a 422).
+    """
+
+    def __init__(self, least: int) -> None:
+        self.least = least
+        self.__name__ = f"integer >= {least}"  # argparse's "invalid ... value" names it
+
+    def __call__(self, text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < self.least:
+            raise argparse.ArgumentTypeError(f"must be at least {self.least}, got {value}")
+        return value
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line; the usage is one --help away."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 @dataclass(frozen=True)
 class CommandExtension:
     """A subcommand that a package built on the library adds to ``reprdice`` (the app's
@@ -54,10 +82,10 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     from reprdice.algos import ALGORITHMS
     from reprdice.experts import POLICY_NAMES, QUALITIES
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="reprdice",
         description="Offline imitation learning on pre-trained dynamics representations.")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=AtLeast(1), default=1,
                         help="torch CPU threads (default 1: these networks are small, and "
                              "several threads slow down badly when other processes are busy)")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -72,10 +100,10 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                               "controller on Go2 tasks), the medium policy (sampled actions; "
                               "on Go2 the perturbed controller under random commands) or "
                               "uniform random actions")
-    collect.add_argument("--episodes", type=int, default=None,
+    collect.add_argument("--episodes", type=AtLeast(1), default=None,
                          help="episodes to record (default: 40 expert, 160 medium, 40 random; "
                               "Go2: 17, 180, 20 episodes of up to 20 s)")
-    collect.add_argument("--seed", type=int, default=0,
+    collect.add_argument("--seed", type=AtLeast(0), default=0,
                          help="episode i starts from reset(seed=SEED+i); also seeds action noise")
     collect.add_argument("--actions", choices=("mean", "sampled"), default=None,
                          help="MuJoCo expert and medium policies: record the actor's mean "
@@ -110,11 +138,11 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                        help="auxiliary dataset .npz; repeat for several")
     train.add_argument("--representation", default=None,
                        help="pretrained representation directory to reuse")
-    train.add_argument("--eval-every", type=int, default=10_000,
+    train.add_argument("--eval-every", type=AtLeast(0), default=10_000,
                        help="updates between evaluations, 0 for the end only (default 10000)")
-    train.add_argument("--eval-episodes", type=int, default=20,
+    train.add_argument("--eval-episodes", type=AtLeast(1), default=20,
                        help="episodes per evaluation (default 20, the paper's protocol)")
-    train.add_argument("--checkpoint-every", type=int, default=10_000,
+    train.add_argument("--checkpoint-every", type=AtLeast(1), default=10_000,
                        help="updates between checkpoints, a multiple of --log-every (default 10000)")
 
     pre = commands.add_parser(
@@ -126,11 +154,13 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     _add_task(pre)
     pre.add_argument("--dataset", action="append", default=[], dest="datasets",
                      help="auxiliary dataset .npz (same dynamics, any policy); repeat for several")
+    # --steps 0 writes the untrained phi, mu: the control of an ablation.
     _add_run_options(pre, steps=50_000, out="artifact directory",
-                     config="the representation config, e.g. --set feature_dim=256")
-    pre.add_argument("--eval-every", type=int, default=5000,
+                     config="the representation config, e.g. --set feature_dim=256",
+                     least_steps=0)
+    pre.add_argument("--eval-every", type=AtLeast(0), default=5000,
                      help="updates between held-out diagnostics (default 5000)")
-    pre.add_argument("--checkpoint-every", type=int, default=10_000,
+    pre.add_argument("--checkpoint-every", type=AtLeast(1), default=10_000,
                      help="updates between checkpoints, a multiple of --log-every; an "
                           "interrupted pre-training resumes from its last one when run again "
                           "with the same --out (default 10000)")
@@ -145,8 +175,8 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     source.add_argument("--policy", help=f"a shipped policy ({', '.join(POLICY_NAMES)}; stock "
                                          "is the Go2 controller), a run directory or a "
                                          "policy .pt file")
-    ev.add_argument("--episodes", type=int, default=20, help="episodes (default 20)")
-    ev.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
+    ev.add_argument("--episodes", type=AtLeast(1), default=20, help="episodes (default 20)")
+    ev.add_argument("--seed", type=AtLeast(0), default=0, help="evaluation seed (default 0)")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.add_argument("--record", type=Path, default=None, metavar="DIR",
                     help="also record the first evaluation episode for playback (qpos per "
@@ -166,7 +196,7 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
         description="Generates the expert data if needed, trains BC on one expert "
                     "trajectory and prints its normalised score.")
     _add_task(demo, required=False)
-    demo.add_argument("--steps", type=int, default=DEMO_STEPS, help=f"updates (default {DEMO_STEPS})")
+    demo.add_argument("--steps", type=AtLeast(1), default=DEMO_STEPS, help=f"updates (default {DEMO_STEPS})")
     demo.add_argument("--out", default=None, help="run directory (default runs/demo-TASK-<time>)")
 
     for extension in extensions:
@@ -174,16 +204,18 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     return parser
 
 
-def _add_run_options(parser: argparse.ArgumentParser, steps: int, out: str, config: str) -> None:
+def _add_run_options(parser: argparse.ArgumentParser, steps: int, out: str, config: str,
+                     least_steps: int = 1) -> None:
     """Options every training command shares (train, pretrain)."""
-    parser.add_argument("--expert-episodes", type=int, default=1,
+    parser.add_argument("--expert-episodes", type=AtLeast(1), default=1,
                         help="expert trajectories, the first ones of the expert dataset (default 1)")
     parser.add_argument("--expert-dataset", default=None,
                         help="expert dataset .npz (default: the shipped expert data of TASK)")
-    parser.add_argument("--steps", type=int, default=steps, help=f"gradient updates (default {steps})")
-    parser.add_argument("--seed", type=int, default=0, help="seed of everything random (default 0)")
+    parser.add_argument("--steps", type=AtLeast(least_steps), default=steps,
+                        help=f"gradient updates (default {steps})")
+    parser.add_argument("--seed", type=AtLeast(0), default=0, help="seed of everything random (default 0)")
     parser.add_argument("--out", required=True, help=out)
-    parser.add_argument("--log-every", type=int, default=1000,
+    parser.add_argument("--log-every", type=AtLeast(1), default=1000,
                         help="updates between metric records (default 1000)")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="auto picks CUDA when present (default auto)")
@@ -208,9 +240,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     from reprdice.experts.collect import collect, default_dataset_path, default_episodes
 
     env_options = _env_options(args)
-    episodes = args.episodes or default_episodes(args.task, args.quality)
-    if episodes < 1:
-        raise ValueError("--episodes must be at least 1")
+    episodes = default_episodes(args.task, args.quality) if args.episodes is None else args.episodes
     out = args.out or default_dataset_path(args.task, args.quality, episodes, args.seed,
                                            env_options.get("dynamics"), args.actions)
     dataset = collect(args.task, args.quality, episodes, args.seed, progress=True,
@@ -262,11 +292,6 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if (out / META_FILE).exists():
         raise RunError(f"{out} already holds a representation; choose another --out or delete it")
-    # --steps 0 writes the untrained phi, mu: the control of an ablation.
-    for name, least in (("steps", 0), ("expert_episodes", 1), ("log_every", 1),
-                        ("checkpoint_every", 1)):
-        if getattr(args, name) < least:
-            raise ValueError(f"--{name.replace('_', '-')} must be at least {least}")
     if args.checkpoint_every % args.log_every:
         raise ValueError(f"--checkpoint-every ({args.checkpoint_every}) must be a multiple of "
                          f"--log-every ({args.log_every})")
@@ -314,8 +339,6 @@ def load_any_policy(task: str, source: str):
 def cmd_eval(args: argparse.Namespace) -> None:
     from reprdice.evaluate import evaluate
 
-    if args.episodes < 1:
-        raise ValueError("--episodes must be at least 1")
     env_options = _env_options(args)
     policy = load_any_policy(args.task, args.policy)
     result = evaluate(policy, args.task, args.episodes, seed=args.seed,
@@ -403,15 +426,16 @@ COMMANDS = {"collect": cmd_collect, "import": cmd_import, "pretrain": cmd_pretra
 def main(argv: list[str] | None = None, extensions: Sequence[CommandExtension] = ()) -> int:
     parser = build_parser(extensions)
     commands = {**COMMANDS, **{e.name: e.run for e in extensions}}
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help (0) or a usage error (2), already printed
+        return 0 if stop.code is None else stop.code if isinstance(stop.code, int) else 2
     from reprdice.data import DatasetError
     from reprdice.training import RunError
 
     import torch
 
     try:
-        if args.threads < 1:
-            raise ValueError("--threads must be at least 1")
         torch.set_num_threads(args.threads)
         commands[args.command](args)
     except (DatasetError, RunError, ValueError, FileNotFoundError) as error:

@@ -114,6 +114,21 @@ def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_
     assert series == list(range(100, 100 * len(series) + 1, 100))  # no step twice, none lost
 
 
+def test_a_zero_step_pretrain_job_writes_the_untrained_control(client, tiny_expert_dataset):
+    # steps=0 is the CLI's untrained phi, mu (an ablation's control); the form allows it.
+    config = {"task": "hopper", "expert_dataset": str(tiny_expert_dataset), "steps": 0,
+              "set": ["feature_dim=16", "hidden=32,32", "batch_size=32"]}
+    response = client.post("/api/jobs", json={"kind": "pretrain", "config": config})
+    assert response.status_code == 201, response.text
+    job = _wait_final(client, response.json()["id"])
+    assert job["status"] == "succeeded", job["error"]
+    paths = {a["path"] for a in client.get(f"/api/jobs/{job['id']}/artifacts").json()["items"]}
+    assert {"representation.json", "weights.pt"} <= paths
+    metrics = client.get(f"/api/jobs/{job['id']}/metrics",
+                         params={"keys": ["repr/ranking_accuracy"]}).json()["series"]
+    assert metrics and metrics[0]["steps"] == [0]
+
+
 def test_an_imitation_job_shows_and_resumes_its_inline_pretraining(client, tiny_expert_dataset):
     config = {"algo": "reprdice", "task": "hopper", "expert_dataset": str(tiny_expert_dataset),
               "steps": 200, "log_every": 100, "checkpoint_every": 100, "eval_every": 0,
@@ -183,6 +198,10 @@ def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_pa
      ["body", "config", "checkpoint_every"]),
     ({"kind": "pretrain", "config": {"task": "hopper", "log_every": 100, "checkpoint_every": 150}},
      ["body", "config", "checkpoint_every"]),
+    # The pretrain form is built from the CLI's parser, minimums included.
+    ({"kind": "pretrain", "config": {"task": "hopper", "steps": -1}}, ["body", "config", "steps"]),
+    ({"kind": "pretrain", "config": {"task": "hopper", "expert_episodes": 0}},
+     ["body", "config", "expert_episodes"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"lr": "fast"}}},
      ["body", "config", "algo_config"]),
     ({"kind": "collect", "config": {"task": "hopper", "quality": "great"}},

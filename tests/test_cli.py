@@ -12,9 +12,7 @@ SUBCOMMANDS = ["collect", "import", "train", "eval", "experts", "info", "demo"]
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)
 def test_every_subcommand_explains_its_options(command, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        main([command, "--help"])
-    assert exit_info.value.code == 0
+    assert main([command, "--help"]) == 0
     text = capsys.readouterr().out
     assert "usage: reprdice" in text
     # Every option carries a help text.
@@ -91,7 +89,19 @@ def test_user_errors_are_one_line_not_tracebacks(tmp_path, capsys):
     assert main(["train", "--algo", "bc", "--task", "hopper", "--steps", "0",
                  "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "steps must be at least 1" in err[0]
+    assert err == ["reprdice train: error: argument --steps: must be at least 1, got 0 "
+                   "(see reprdice train --help)"]
+    # Usage errors are one line too, and the minimum is an argparse type, so the
+    # default-looking 0 of --episodes is refused rather than read as "the default".
+    for argv in (["collect", "--task", "hopper", "--quality", "random", "--episodes", "0",
+                  "--out", str(tmp_path / "c.npz")],
+                 ["eval", "--task", "hopper", "--policy", "expert", "--episodes", "two"],
+                 ["train", "--task", "hopper", "--out", str(tmp_path / "t")],
+                 ["--threads", "0", "experts"]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "error: " in err[0] and "Traceback" not in err[0], err
+    assert not (tmp_path / "c.npz").exists()
     assert main(["eval", "--task", "hopper", "--policy", str(tmp_path / "missing")]) == 2
     assert "not a shipped policy name" in capsys.readouterr().err
     assert main(["train", "--algo", "bc", "--task", "hopper", "--set", "lr", "--out",

@@ -68,7 +68,7 @@ def test_pretrain_then_train_reprdice_reusing_the_artifact(files, capsys):
         "config"]["steps"] == 0
     assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
                  "--steps", "-1", "--out", f"{files['tmp']}/rep3", "--quiet"]) == 2
-    assert "--steps must be at least 0" in capsys.readouterr().err
+    assert "argument --steps: must be at least 0, got -1" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("algo", ["valuedice", "demodice", "dwbc"])
