@@ -120,7 +120,7 @@ def _check_hand_case_step(q_module, actor, alternating: bool = False):
 
 
 @pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
-@pytest.mark.parametrize("initial_states", ["states", "next_states"])
+@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts"])
 def test_valuedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     learner = build("valuedice", tiny_data(auxiliary=False), orthogonal_reg=0.0,
                     initial_states=initial_states, update_order=update_order)
@@ -152,7 +152,7 @@ def _dice_learner(name: str, **overrides):
 
 
 @pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
-@pytest.mark.parametrize("initial_states", ["states", "next_states"])
+@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts"])
 def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     # omega = 0 and a fixed theta: phi^T omega adds nothing, the log term does not depend on
     # actions and drops out of dJ/dw (the softmax weights sum to one), so the case is exact.
@@ -162,6 +162,29 @@ def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states, update_ord
     learner.dual_optimizer = torch.optim.SGD([*q_module.parameters()], lr=LR)
     run(learner, 1)
     _check_hand_case_step(q_module, learner.actor, alternating=update_order == "alternating")
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_starts_put_the_initial_term_on_the_demonstrations_first_states(name):
+    learner = _dice_learner(name, initial_states="starts")
+    setattr(learner, "q" if name == "valuedice" else "f", ActionLinearQ(0, 1.0))  # f = s_0
+    batch = learner.next_batch()
+    first_states = learner.expert.initial_observations
+    if name == "valuedice":
+        s0 = batch[2]
+        q0 = s0[:, 0]
+    else:  # omega starts at 0: Q(s0, a0) = f - log(mu(s0)^T theta + 1 - gamma)
+        s0 = first_states[batch[2]]
+        theta = nn.functional.softplus(learner.theta_raw.detach())
+        mu0 = learner.features.mu(s0)
+        q0 = s0[:, 0] - torch.log(mu0 @ theta + 1 - learner.config.gamma)
+    # Every s0 is one of the first states (of several demonstrations), and all of them show.
+    assert len(first_states) > 1 and len(s0) == learner.config.batch_size
+    matches = (s0[:, None, :] == first_states[None]).all(-1)
+    assert matches.sum(1).eq(1).all() and matches.any(0).all()
+    metrics = learner.update(batch)
+    expected = (1 - learner.config.gamma) * q0.mean()
+    torch.testing.assert_close(metrics["dice/initial_term"], expected, rtol=1e-5, atol=1e-7)
 
 
 def _dual_parameters(learner) -> list[torch.Tensor]:
@@ -245,7 +268,7 @@ def test_reprvaluedice_dual_descends_and_policy_ascends_its_objective():
 
     def objective() -> float:
         learner.noise.set_state(noise)
-        index, expert = batch
+        index, expert, _ = batch
         n, t = len(index), learner.tables
         states = torch.cat([expert.next_observations, expert.observations])
         actions, _ = learner.actor.sample(states, generator=learner.noise)

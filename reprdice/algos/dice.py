@@ -31,14 +31,18 @@ from reprdice.policies import ActorPolicy
 GRAD_EPS = float(torch.finfo(torch.float32).eps)
 
 
-INITIAL_STATES = ("states", "next_states")
+INITIAL_STATES = ("states", "next_states", "starts")
 
 
 def check_initial_states(choice: str) -> None:
     """``states``: s0 are the batch's expert states (ValueDICE's choice). ``next_states``: s0
     are the batch's expert next states, so a0 is the policy action a' already drawn there and
     the policy-side work (actor, Q at policy pairs) halves; the next-state marginal of the
-    expert data differs from its state marginal only at the ends of episodes."""
+    expert data differs from its state marginal only at the ends of episodes. ``starts``: s0
+    are the demonstrations' first states (the DICE objective's own initial distribution, as
+    DemoDICE samples it). With ``states`` an episode's first state is never an s', so the
+    actor learns its action there from the (1 - gamma)-weighted initial term alone, one
+    batch row in N; ``starts`` puts the whole initial term on it."""
     if choice not in INITIAL_STATES:
         raise ValueError(f"initial_states must be one of {', '.join(INITIAL_STATES)}, got {choice!r}")
 

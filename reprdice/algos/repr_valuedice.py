@@ -11,7 +11,8 @@ learn. Sign convention and objective are ValueDICE's in the paper's Q convention
 
 with a' ~ pi(.|s'), a0 ~ pi(.|s0), initial states s0 the batch's expert states (the paper,
 after ValueDICE Sec. 5.2; ``initial_states="next_states"`` takes the batch's expert next
-states and reuses a', see :func:`reprdice.algos.dice.check_initial_states`). The dual step
+states and reuses a', ``"starts"`` the demonstrations' first states, with mu of them
+tabled once as the rest; see :func:`reprdice.algos.dice.check_initial_states`). The dual step
 adds c_gp * GP(f_xi), the policy step c_orth * R_orth(pi); both gradients come from one graph,
 applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, ValueDICE's).
 The paper's Algorithm 1 alternates them: ``update_order="alternating"`` steps the dual
@@ -129,7 +130,9 @@ class ReprValueDICEConfig:
     precision: str = "float32"
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
-    """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
+    """s0: the batch's expert states (the reference), its next states reusing a' (half the
+    policy work), or ``starts``, the demonstrations' first states
+    (:func:`reprdice.algos.dice.check_initial_states`)."""
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
     dual first, as the paper's Algorithm 1 (:func:`reprdice.algos.dice.check_update_order`)."""
@@ -208,6 +211,7 @@ class _FeatureTables:
 
     phi: torch.Tensor  # (N, k)
     mu_both: torch.Tensor  # (2N, k): mu(s) of every row, then mu(s')
+    mu_start: torch.Tensor  # (E, k): mu of every demonstration's first state
     gather_above: int
 
     @property
@@ -323,18 +327,26 @@ class ReprValueDICE(MinMaxUpdate):
             phi=torch.cat([nets.phi(s, a) for s, a, _ in chunks]),
             mu_both=torch.cat([nets.mu(s) for s, _, _ in chunks]
                               + [nets.mu(s_next) for _, _, s_next in chunks]),
+            mu_start=nets.mu(self.expert.initial_observations),
             gather_above=8 * self.config.batch_size)
         mean_mu = self.tables.mu.sum(-1).mean().clamp_min(1e-12)
         self.theta_raw.copy_(_inverse_softplus(torch.full_like(self.theta_raw,
                                                                self.config.gamma) / mean_mu))
 
     # ------------------------------------------------------------------ learner protocol
-    def next_batch(self) -> tuple[torch.Tensor, Batch]:
+    def next_batch(self) -> tuple[torch.Tensor, Batch, torch.Tensor | None]:
+        """Row indices, their rows and, with ``initial_states="starts"``, which
+        demonstration's first state each s0 is."""
         self._ensure_representation()
         index = self.expert.sample_index()
-        return index, self.expert.take(index)
+        starts = None
+        if self.config.initial_states == "starts":
+            starts = torch.randint(len(self.expert.initial_observations), (len(index),),
+                                   generator=self.noise, device=self.device)
+        return index, self.expert.take(index), starts
 
-    def update(self, batch: tuple[torch.Tensor, Batch]) -> dict[str, torch.Tensor]:
+    def update(self, batch: tuple[torch.Tensor, Batch, torch.Tensor | None]
+               ) -> dict[str, torch.Tensor]:
         self._ensure_representation()
         metrics = super().update(batch)
         metrics["reprvaluedice/omega_norm"] = self.omega.detach().norm()  # after the step
@@ -343,15 +355,17 @@ class ReprValueDICE(MinMaxUpdate):
     def dual_parameters(self) -> list[nn.Parameter]:
         return [self.omega, self.theta_raw, *self.f.parameters()]
 
-    def _losses(self, batch: tuple[torch.Tensor, Batch], dual: bool, policy: bool
+    def _losses(self, batch: tuple[torch.Tensor, Batch, torch.Tensor | None], dual: bool,
+                policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
         """J, the weighted gradient penalty (when ``dual``), the weighted orthogonal
         regulariser and the metrics; the actions carry the actor's gradient when ``policy``."""
-        index, expert = batch
+        index, expert, starts = batch
         c, n, tables = self.config, len(index), self.tables
         s, a, s_next = expert.observations, expert.actions, expert.next_observations
         reuse = c.initial_states == "next_states"
-        policy_states = s_next if reuse else torch.cat([s_next, s])  # next, then initial states
+        s0 = s if starts is None else self.expert.initial_observations.index_select(0, starts)
+        policy_states = s_next if reuse else torch.cat([s_next, s0])  # next, then initial states
         phi_head = self.features.phi_net
         with autocast(c.precision, self.device):
             with torch.set_grad_enabled(policy):
@@ -378,9 +392,10 @@ class ReprValueDICE(MinMaxUpdate):
         phi_omega_expert, mu_theta, mu_theta_next = tables.project(index, self.omega, theta)
         # log_argument(mu, theta_raw, gamma), from the projections already made.
         arg_s, arg_next = mu_theta + (1.0 - c.gamma), mu_theta_next + (1.0 - c.gamma)
+        arg_s0 = arg_s if starts is None else (tables.mu_start @ theta)[starts] + (1.0 - c.gamma)
         q_expert = repr_q(f_values[:n], phi_omega_expert, arg_s)
         q_next = repr_q(f_values[n:2 * n], phi_omega_policy[:n], arg_next)
-        q_init = q_next if reuse else repr_q(f_values[2 * n:], phi_omega_policy[n:], arg_s)
+        q_init = q_next if reuse else repr_q(f_values[2 * n:], phi_omega_policy[n:], arg_s0)
         objective, metrics = dice_objective(q_expert, q_next, q_init, c.gamma)
         metrics.update({"reprvaluedice/orthogonal_reg": orthogonal.detach(),
                         "reprvaluedice/log_argument_min": arg_s.detach().min()})

@@ -15,7 +15,8 @@ instead of its last iterate (:func:`reprdice.algos.dice.check_actor_average`).
 
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
-takes its next states and reuses a', :func:`reprdice.algos.dice.check_initial_states`); the
+takes its next states and reuses a', ``"starts"`` the demonstrations' first states,
+:func:`reprdice.algos.dice.check_initial_states`); the
 actor is the reference's too (orthogonal initialisation, log-std squashed by tanh into
 [-5, 2], :func:`reprdice.nets.reference_actor`); actions of the policy are reparameterised
 samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
@@ -90,7 +91,9 @@ class ValueDICEConfig:
     precision: str = "float32"
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
-    """s0: the batch's expert states, or its next states reusing a' (half the policy work)."""
+    """s0: the batch's expert states (the reference), its next states reusing a' (half the
+    policy work), or ``starts``, the demonstrations' first states
+    (:func:`reprdice.algos.dice.check_initial_states`)."""
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (the reference) or alternating, the dual first
     (:func:`reprdice.algos.dice.check_update_order`)."""
@@ -144,8 +147,15 @@ class ValueDICE(MinMaxUpdate):
         return cls(config, normalizer, expert_sampler, replay_sampler,
                    expert.observations.shape[1], data.act_dim, seed, device)
 
-    def next_batch(self) -> tuple[Batch, Batch | None]:
-        return self.expert.sample(), self.replay.sample() if self.replay is not None else None
+    def next_batch(self) -> tuple[Batch, Batch | None, torch.Tensor | None]:
+        starts = None
+        if self.config.initial_states == "starts":
+            initial = self.expert.initial_observations
+            index = torch.randint(len(initial), (self.config.batch_size,),
+                                  generator=self.noise, device=self.device)
+            starts = initial.index_select(0, index)
+        return (self.expert.sample(), self.replay.sample() if self.replay is not None else None,
+                starts)
 
     @property
     def dual_optimizer(self) -> torch.optim.Optimizer:
@@ -154,26 +164,28 @@ class ValueDICE(MinMaxUpdate):
     def dual_parameters(self) -> list[torch.nn.Parameter]:
         return list(self.q.parameters())
 
-    def _losses(self, batch: tuple[Batch, Batch | None], dual: bool, policy: bool
+    def _losses(self, batch: tuple[Batch, Batch | None, torch.Tensor | None], dual: bool,
+                policy: bool
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, dict[str, torch.Tensor]]:
         """J, the weighted gradient penalty (when ``dual``), the weighted orthogonal
         regulariser and the metrics; the actions carry the actor's gradient when ``policy``."""
-        expert, replay = batch
+        expert, replay, starts = batch
         c, n = self.config, len(expert.actions)
         s, a, s_next = expert.observations, expert.actions, expert.next_observations
+        s0 = starts if starts is not None else s
         with autocast(c.precision, self.device):
             # Policy actions at the expert's next states, at the initial states (the batch's
             # own states, as the reference, unless they are its next states) and at the
             # replay's next states: one actor pass, then one Q pass over every pair.
             reuse = c.initial_states == "next_states"
-            actor_inputs = ([s_next] + ([] if reuse else [s])
+            actor_inputs = ([s_next] + ([] if reuse else [s0])
                             + ([replay.next_observations] if replay is not None else []))
             with torch.set_grad_enabled(policy):
                 actions = self.actor.sample(torch.cat(actor_inputs), generator=self.noise)[0].float()
             actions = list(actions.split(n))
             pairs = [torch.cat([s, a], -1), torch.cat([s_next, actions.pop(0)], -1)]
             if not reuse:
-                pairs.append(torch.cat([s, actions.pop(0)], -1))
+                pairs.append(torch.cat([s0, actions.pop(0)], -1))
             if replay is not None:
                 pairs += [torch.cat([replay.observations, replay.actions], -1),
                           torch.cat([replay.next_observations, actions.pop(0)], -1)]
