@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from algo_support import linear_system_episodes
+from reprdice.cli import main as cli_main
 from reprdice.data import save_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -383,3 +384,55 @@ def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
     with pytest.raises(SystemExit):
         toy.main(["bc", "--steps", "10", "--every", "3"])
     assert "--every must divide --steps" in capsys.readouterr().err
+
+
+def test_diagnose_policy_splits_the_error_by_step_and_hands_over_from_the_expert(
+        tmp_path, tiny_expert_dataset, capsys):
+    diagnose = _load_benchmark("diagnose_policy")
+
+    class Zero:
+        act_dim = 1
+
+        def act(self, observations, deterministic=True, generator=None):
+            return np.zeros((len(observations), 1), np.float32)
+
+    # The error per span of steps, on an episode whose step t has action t / 100.
+    actions = (np.arange(60, dtype=np.float32) / 100)[:, None]
+    errors = diagnose.error_by_step(Zero(), [{"observations": np.zeros((61, 2)), "actions": actions}])
+    squares = (np.arange(60) / 100) ** 2
+    assert errors == pytest.approx({"t=0": 0.0, "t=1-9": squares[1:10].mean(),
+                                    "t=10-49": squares[10:50].mean(), "t>=50": squares[50:].mean()})
+    # The expert's actions for the first K calls, then the policy's.
+    calls = []
+
+    class Source(Zero):
+        def __init__(self, name):
+            self.name = name
+
+        def act(self, observations, deterministic=True, generator=None):
+            calls.append(self.name)
+            return super().act(observations)
+
+    switch = diagnose.HandoverPolicy(Source("expert"), Source("policy"), 2)
+    for _ in range(4):
+        switch.act(np.zeros((3, 2)))
+    assert calls == ["expert", "expert", "policy", "policy"]
+
+    run = tmp_path / "bc"
+    assert cli_main(["train", "--algo", "bc", "--task", "hopper", "--expert-dataset",
+                     str(tiny_expert_dataset), "--steps", "20", "--log-every", "10",
+                     "--checkpoint-every", "20", "--eval-every", "0", "--eval-episodes", "1",
+                     "--set", "hidden=16,16", "--out", str(run), "--quiet"]) == 0
+    capsys.readouterr()
+    assert diagnose.main([str(run), "--task", "hopper", "--handover", "0", "1000",
+                          "--episodes", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    error_row = lines[lines.index(next(l for l in lines if l.startswith("action MSE"))) + 2].split()
+    assert error_row[0] == str(run) and all(0.0 <= float(v) < 10.0 for v in error_row[1:])
+    cells = lines[-1].replace("(", " ").replace(")", " ").split()[1:]
+    (score_0, length_0), (score_all, length_all) = zip(cells[::2], cells[1::2])
+    # With the expert acting all 1000 steps the episode is the expert's; 20 BC updates fall.
+    assert float(length_all) == 1000 and float(score_all) > 80 > float(score_0)
+    with pytest.raises(SystemExit):
+        diagnose.main([str(run), "--task", "hopper", "--episodes", "21"])
+    assert "--episodes must be between 1 and 20" in capsys.readouterr().err
