@@ -60,8 +60,8 @@ def held_out_episodes(task: str, run: Path) -> list[dict[str, np.ndarray]]:
     data = load_imitation_data(task, int(config.get("expert_episodes", 1)),
                                config.get("expert_dataset"),
                                env_options=config.get("env_options") or None)
-    if data.held_out is None:
-        raise ValueError(f"{run}: the expert dataset has no episodes beyond the imitated ones")
+    if data.held_out is None:  # the run imitated every episode of its expert dataset
+        return []
     return [data.held_out.episode(i) for i in range(data.held_out.num_episodes)]
 
 
@@ -126,11 +126,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'run':{width}s}" + "".join(f"{label:>10s}" for *_, label in SPANS))
     folders = {run: Path(run) if Path(run).is_dir() else Path(run).parent for run in args.runs}
     for run, policy in policies.items():
-        errors = error_by_step(policy, held_out_episodes(args.task, folders[run]))
+        episodes = held_out_episodes(args.task, folders[run])
+        if not episodes:
+            print(f"{run:{width}s}  - (it imitated every episode of its expert dataset)")
+            continue
+        errors = error_by_step(policy, episodes)
         print(f"{run:{width}s}" + "".join(f"{errors[label]:10.4f}" for *_, label in SPANS))
 
     if args.handover:
-        print(f"\nscore (mean episode length) when the expert acts for the first K steps, "
+        print(f"\nnormalised score, or return where the task has none (mean episode length), "
+              f"when the expert acts for the first K steps, "
               f"{args.episodes} episodes")
         print(f"{'run':{width}s}" + "".join(f"{'K=' + str(k):>16s}" for k in args.handover))
         for run, policy in policies.items():
