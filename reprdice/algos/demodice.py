@@ -113,10 +113,9 @@ class DemoDICE:
                    expert.observations.shape[1], data.act_dim, seed, device)
 
     def next_batch(self) -> tuple[Batch, Batch, torch.Tensor]:
-        initial = self.union.initial_observations
-        index = torch.randint(len(initial), (self.config.batch_size,), generator=self.noise,
-                              device=self.device)
-        return self.expert.sample(), self.union.sample(), initial.index_select(0, index)
+        index = self.union.sample_start_index(self.config.batch_size, self.noise)
+        return (self.expert.sample(), self.union.sample(),
+                self.union.initial_observations.index_select(0, index))
 
     def update(self, batch: tuple[Batch, Batch, torch.Tensor]) -> dict[str, torch.Tensor]:
         expert, union, initial = batch

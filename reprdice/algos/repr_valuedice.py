@@ -341,8 +341,7 @@ class ReprValueDICE(MinMaxUpdate):
         index = self.expert.sample_index()
         starts = None
         if self.config.initial_states == "starts":
-            starts = torch.randint(len(self.expert.initial_observations), (len(index),),
-                                   generator=self.noise, device=self.device)
+            starts = self.expert.sample_start_index(len(index), self.noise)
         return index, self.expert.take(index), starts
 
     def update(self, batch: tuple[torch.Tensor, Batch, torch.Tensor | None]

@@ -150,10 +150,8 @@ class ValueDICE(MinMaxUpdate):
     def next_batch(self) -> tuple[Batch, Batch | None, torch.Tensor | None]:
         starts = None
         if self.config.initial_states == "starts":
-            initial = self.expert.initial_observations
-            index = torch.randint(len(initial), (self.config.batch_size,),
-                                  generator=self.noise, device=self.device)
-            starts = initial.index_select(0, index)
+            index = self.expert.sample_start_index(self.config.batch_size, self.noise)
+            starts = self.expert.initial_observations.index_select(0, index)
         return (self.expert.sample(), self.replay.sample() if self.replay is not None else None,
                 starts)
 

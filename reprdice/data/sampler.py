@@ -64,6 +64,12 @@ class TransitionSampler:
         n = batch_size or self.batch_size
         return torch.randint(len(self), (n,), generator=self.generator, device=self.device)
 
+    def sample_start_index(self, batch_size: int, generator: torch.Generator) -> torch.Tensor:
+        """Indices into :attr:`initial_observations` (the episodes' first states), drawn
+        uniformly with the learner's own ``generator``: the sampler's stream stays as it is."""
+        return torch.randint(len(self.initial_observations), (batch_size,), generator=generator,
+                             device=self.device)
+
     def take(self, index: torch.Tensor) -> Batch:
         return Batch(*(field.index_select(0, index) for field in self.table))
 
