@@ -49,6 +49,30 @@ def test_dice_objective_with_replay_mixes_both_terms():
     assert objective.item() == pytest.approx(expected, rel=1e-6)
 
 
+def test_telescoped_initial_term_matches_hand_computation():
+    q_expert, q_next, q_init = torch.tensor([1.0, 2.0]), torch.tensor([0.0, 1.0]), torch.tensor([3.0, 5.0])
+    objective, metrics = dice_objective(q_expert, q_next, q_init, gamma=0.5, q_initial_next=q_next)
+    # x = [-1, -1.5]; E[Q(s, a) - gamma Q(s', a')] = ((3 - 0) + (5 - 0.5)) / 2 = 3.75.
+    expected = math.log((math.exp(-1.0) + math.exp(-1.5)) / 2) + 3.75
+    assert objective.item() == pytest.approx(expected, rel=1e-6)
+    assert metrics["dice/initial_term"].item() == pytest.approx(3.75)
+
+
+def test_telescoped_objective_is_zero_with_its_dual_at_rest_when_the_policy_is_the_expert():
+    # The policy plays the expert's actions, so Q(s, pi(s)) = Q(s, a_E). With x = gamma Q' - Q
+    # the same on every row, J = log E exp(x) - E[x] = 0 and dJ/dQ = 0 for every entry; the
+    # reference's (1 - gamma) E[Q(s0, a0)] leaves a gradient at the same point.
+    q_expert = torch.tensor([1.0, 2.0, 4.0], requires_grad=True)
+    q_next = ((q_expert.detach() + 0.3) / GAMMA).requires_grad_(True)  # x = 0.3 on every row
+    objective, _ = dice_objective(q_expert, q_next, q_expert, GAMMA, q_initial_next=q_next)
+    assert objective.item() == pytest.approx(0.0, abs=1e-6)
+    for grad in torch.autograd.grad(objective, [q_expert, q_next]):
+        torch.testing.assert_close(grad, torch.zeros(3), atol=1e-6, rtol=0)
+    reference, _ = dice_objective(q_expert, q_next, q_expert, GAMMA)
+    (grad,) = torch.autograd.grad(reference, [q_expert])
+    assert grad.abs().max().item() > 1e-3
+
+
 def test_gradient_penalty_of_a_linear_function_is_its_norm_minus_one_squared():
     weights = torch.tensor([3.0, 4.0], requires_grad=True)
     penalty = gradient_penalty(lambda x: x @ weights, torch.randn(6, 2))
@@ -120,7 +144,7 @@ def _check_hand_case_step(q_module, actor, alternating: bool = False):
 
 
 @pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
-@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts"])
+@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts", "telescoped"])
 def test_valuedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     learner = build("valuedice", tiny_data(auxiliary=False), orthogonal_reg=0.0,
                     initial_states=initial_states, update_order=update_order)
@@ -152,7 +176,7 @@ def _dice_learner(name: str, **overrides):
 
 
 @pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
-@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts"])
+@pytest.mark.parametrize("initial_states", ["states", "next_states", "starts", "telescoped"])
 def test_reprvaluedice_signs_on_a_case_solved_by_hand(initial_states, update_order):
     # omega = 0 and a fixed theta: phi^T omega adds nothing, the log term does not depend on
     # actions and drops out of dJ/dw (the softmax weights sum to one), so the case is exact.
@@ -185,6 +209,25 @@ def test_starts_put_the_initial_term_on_the_demonstrations_first_states(name):
     metrics = learner.update(batch)
     expected = (1 - learner.config.gamma) * q0.mean()
     torch.testing.assert_close(metrics["dice/initial_term"], expected, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_telescoped_initial_term_is_read_over_the_batch_transitions(name):
+    learner = _dice_learner(name, initial_states="telescoped")
+    setattr(learner, "q" if name == "valuedice" else "f", ActionLinearQ(0, 1.0))  # f = s_0
+    batch = learner.next_batch()
+    expert = batch[0] if name == "valuedice" else batch[1]
+    s, s_next, gamma = expert.observations, expert.next_observations, learner.config.gamma
+
+    def q(states):
+        if name == "valuedice":
+            return states[:, 0]
+        theta = nn.functional.softplus(learner.theta_raw.detach())  # omega starts at 0
+        return states[:, 0] - torch.log(learner.features.mu(states) @ theta + 1 - gamma)
+
+    metrics = learner.update(batch)
+    expected = (q(s) - gamma * q(s_next)).mean()
+    torch.testing.assert_close(metrics["dice/initial_term"], expected, rtol=1e-5, atol=1e-6)
 
 
 def _dual_parameters(learner) -> list[torch.Tensor]:

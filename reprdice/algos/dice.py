@@ -31,7 +31,7 @@ from reprdice.policies import ActorPolicy
 GRAD_EPS = float(torch.finfo(torch.float32).eps)
 
 
-INITIAL_STATES = ("states", "next_states", "starts")
+INITIAL_STATES = ("states", "next_states", "starts", "telescoped")
 
 
 def check_initial_states(choice: str) -> None:
@@ -42,7 +42,20 @@ def check_initial_states(choice: str) -> None:
     are the demonstrations' first states (the DICE objective's own initial distribution, as
     DemoDICE samples it). With ``states`` an episode's first state is never an s', so the
     actor learns its action there from the (1 - gamma)-weighted initial term alone, one
-    batch row in N; ``starts`` puts the whole initial term on it."""
+    batch row in N; ``starts`` puts the whole initial term on it.
+
+    ``telescoped``: the initial term is estimated over the batch's expert transitions as
+    E_D[Q(s, a) - gamma Q(s', a')] with a ~ pi(.|s), a' ~ pi(.|s') (a' the exp term's draw),
+    which is (1 - gamma) E_{p0}[Q(s0, a0)] for the one initial distribution p0 under which
+    the data's state distribution is exactly the discounted occupancy of its transitions,
+    p0 = (d_D - gamma P d_D) / (1 - gamma). Sampling s0 from the expert states (``states``)
+    gives each middle state of an episode the same (1 - gamma) / N weight, but not its ends:
+    an episode's first state is never an s', so there Q(s, a_E) is pushed up with weight 1 / N
+    and Q(s, pi(s)) down with only (1 - gamma) / N, and its last s' is pushed down and never
+    up. Telescoped, the ends balance too: with pi the expert, J = log E exp(x) - E[x] >= 0,
+    zero exactly when x is constant, where the dual's gradient vanishes, so the expert is an
+    equilibrium of finite demonstrations, not only of their stationary limit. Same work as
+    ``states``; the replay regularisation's initial term is ValueDICE's telescoped form too."""
     if choice not in INITIAL_STATES:
         raise ValueError(f"initial_states must be one of {', '.join(INITIAL_STATES)}, got {choice!r}")
 
@@ -159,8 +172,14 @@ def log_mean_exp(values: torch.Tensor, log_weights: torch.Tensor | None = None) 
 def dice_objective(q_expert: torch.Tensor, q_next: torch.Tensor, q_initial: torch.Tensor,
                    gamma: float, q_replay: torch.Tensor | None = None,
                    q_replay_next: torch.Tensor | None = None,
-                   replay_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                   replay_weight: float = 0.0, q_initial_next: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """J(Q, pi) of the module docstring from Q values of one batch; returns (J, metrics).
+
+    With ``q_initial_next`` (Q at the policy's pairs on the next states of the rows whose
+    policy pairs gave ``q_initial``) the initial term is the telescoped
+    E[Q(s, a) - gamma Q(s', a')] instead of (1 - gamma) E[Q(s0, a0)]
+    (:func:`check_initial_states`, ``telescoped``).
 
     With replay rows and ``replay_weight`` w > 0 (ValueDICE's replay regularisation), the
     expert distribution is replaced by the mixture (1-w) D_E + w D_R in both terms::
@@ -170,7 +189,10 @@ def dice_objective(q_expert: torch.Tensor, q_next: torch.Tensor, q_initial: torc
     with x = gamma Q(s',a') - Q(s,a); the last term is the mixture's telescoped initial term.
     """
     expert_diff = gamma * q_next - q_expert
-    initial = (1.0 - gamma) * q_initial.mean()
+    if q_initial_next is None:
+        initial = (1.0 - gamma) * q_initial.mean()
+    else:
+        initial = (q_initial - gamma * q_initial_next).mean()
     if q_replay is None or replay_weight <= 0.0:
         nonlinear = log_mean_exp(expert_diff)
         linear = initial

@@ -12,7 +12,9 @@ learn. Sign convention and objective are ValueDICE's in the paper's Q convention
 with a' ~ pi(.|s'), a0 ~ pi(.|s0), initial states s0 the batch's expert states (the paper,
 after ValueDICE Sec. 5.2; ``initial_states="next_states"`` takes the batch's expert next
 states and reuses a', ``"starts"`` the demonstrations' first states, with mu of them
-tabled once as the rest; see :func:`reprdice.algos.dice.check_initial_states`). The dual step
+tabled once as the rest, ``"telescoped"`` the batch's states with the initial term
+E[Q(s, a) - gamma Q(s', a')] over its transitions; see
+:func:`reprdice.algos.dice.check_initial_states`). The dual step
 adds c_gp * GP(f_xi), the policy step c_orth * R_orth(pi); both gradients come from one graph,
 applied simultaneously with separate Adam optimisers (dual 1e-3, actor 1e-5, ValueDICE's).
 The paper's Algorithm 1 alternates them: ``update_order="alternating"`` steps the dual
@@ -131,7 +133,8 @@ class ReprValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states (the reference), its next states reusing a' (half the
-    policy work), or ``starts``, the demonstrations' first states
+    policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
+    batch's states with the initial term telescoped over its transitions
     (:func:`reprdice.algos.dice.check_initial_states`)."""
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
@@ -395,7 +398,9 @@ class ReprValueDICE(MinMaxUpdate):
         q_expert = repr_q(f_values[:n], phi_omega_expert, arg_s)
         q_next = repr_q(f_values[n:2 * n], phi_omega_policy[:n], arg_next)
         q_init = q_next if reuse else repr_q(f_values[2 * n:], phi_omega_policy[n:], arg_s0)
-        objective, metrics = dice_objective(q_expert, q_next, q_init, c.gamma)
+        objective, metrics = dice_objective(
+            q_expert, q_next, q_init, c.gamma,
+            q_initial_next=q_next if c.initial_states == "telescoped" else None)
         metrics.update({"reprvaluedice/orthogonal_reg": orthogonal.detach(),
                         "reprvaluedice/log_argument_min": arg_s.detach().min()})
         if penalty is not None:

@@ -16,7 +16,8 @@ instead of its last iterate (:func:`reprdice.algos.dice.check_actor_average`).
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
 takes its next states and reuses a', ``"starts"`` the demonstrations' first states,
-:func:`reprdice.algos.dice.check_initial_states`); the
+``"telescoped"`` estimates the initial term as E[Q(s, a) - gamma Q(s', a')] over the
+batch's transitions, :func:`reprdice.algos.dice.check_initial_states`); the
 actor is the reference's too (orthogonal initialisation, log-std squashed by tanh into
 [-5, 2], :func:`reprdice.nets.reference_actor`); actions of the policy are reparameterised
 samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
@@ -92,7 +93,8 @@ class ValueDICEConfig:
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     initial_states: str = "states"
     """s0: the batch's expert states (the reference), its next states reusing a' (half the
-    policy work), or ``starts``, the demonstrations' first states
+    policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
+    batch's states with the initial term telescoped over its transitions
     (:func:`reprdice.algos.dice.check_initial_states`)."""
     update_order: str = "simultaneous"
     """Dual and policy steps from one graph (the reference) or alternating, the dual first
@@ -204,8 +206,10 @@ class ValueDICE(MinMaxUpdate):
             with torch.set_grad_enabled(policy):
                 orthogonal = orthogonal_regularization(self.actor).float()
         q_replay = q_values[3:] if replay is not None else (None, None)
+        telescoped = q_values[1] if c.initial_states == "telescoped" else None
         objective, metrics = dice_objective(*q_values[:3], c.gamma, *q_replay,
-                                            replay_weight=c.replay_weight)
+                                            replay_weight=c.replay_weight,
+                                            q_initial_next=telescoped)
         metrics["valuedice/orthogonal_reg"] = orthogonal.detach()
         if penalty is not None:
             metrics.update({"valuedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
