@@ -436,3 +436,44 @@ def test_diagnose_policy_splits_the_error_by_step_and_hands_over_from_the_expert
     with pytest.raises(SystemExit):
         diagnose.main([str(run), "--task", "hopper", "--episodes", "21"])
     assert "--episodes must be between 1 and 20" in capsys.readouterr().err
+
+
+def test_critic_probe_reads_the_critics_direction_and_gap_at_a_state():
+    import math
+
+    import torch
+    from torch import nn
+
+    from algo_support import build, tiny_data
+
+    probe = _load_benchmark("critic_probe")
+    learner = build("valuedice", tiny_data(auxiliary=False))
+    table = learner.expert.table
+    table.actions.zero_()
+    table.actions[:, 0] = 0.2  # the expert plays (0.2, 0, 0) everywhere
+    obs_dim = table.observations.shape[1]
+
+    class ActionLinearQ(nn.Module):  # Q(s, a) = -a_0: the critic prefers smaller a_0
+        def forward(self, pairs):
+            return -pairs[:, obs_dim:obs_dim + 1]
+
+    learner.q = ActionLinearQ()
+    with torch.no_grad():
+        for p in learner.actor.parameters():
+            p.zero_()
+        learner.actor.mean.bias[0] = math.atanh(0.6)  # the policy plays (0.6, 0, 0)
+    (row,) = probe.probe_rows(learner, [3])
+    # grad_a Q = (-1, 0, 0) and a_E - pi = (-0.4, 0, 0): the same direction; the gap is 0.4.
+    assert row.row == 3 and row.gradient_norm == pytest.approx(1.0)
+    assert row.cosine == pytest.approx(1.0) and row.gap == pytest.approx(0.4, rel=1e-5)
+    assert row.action_error == pytest.approx(0.4 ** 2 / 3, rel=1e-5)
+    learner.q = lambda pairs: pairs[:, obs_dim:obs_dim + 1]  # the critic prefers larger a_0
+    (row,) = probe.probe_rows(learner, [0])
+    assert row.cosine == pytest.approx(-1.0) and row.gap == pytest.approx(-0.4, rel=1e-5)
+
+
+def test_critic_probe_refuses_a_malformed_override(capsys):
+    probe = _load_benchmark("critic_probe")
+    with pytest.raises(SystemExit):
+        probe.main(["--task", "hopper", "--set", "dual_steps"])
+    assert "expected FIELD=VALUE" in capsys.readouterr().err

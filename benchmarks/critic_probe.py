@@ -1,0 +1,109 @@
+"""Does a ValueDICE actor follow its critic at chosen states of the demonstration?
+
+    python benchmarks/critic_probe.py --task walker2d
+    python benchmarks/critic_probe.py --task walker2d --set gradient_penalty_target=0.1 \
+        --set initial_states=telescoped --rows 0 5 500
+
+Trains ValueDICE on the task's first expert demonstration (``--set FIELD=VALUE`` changes its
+config) and, at each checkpoint, for each demonstration row t (``--rows``: t = 0 is the
+episode's first state) prints:
+
+- ``err``: the squared error of the actor's mean action against the expert's, per dimension;
+- ``|g|``: the norm of grad_a Q(s_t, a) at the actor's action, the step the actor is given;
+- ``cos``: the cosine between that gradient and a_E - pi(s_t), where +1 means the critic
+  points the actor straight at the expert's action;
+- ``gap``: Q(s_t, a_E) - Q(s_t, pi(s_t)), how much better the critic rates the expert's action.
+
+A critic that is right (cos near 1, gap > 0) while ``err`` stays put says that the actor does
+not get, or does not take, the step it is shown: the per-state weight of the DICE policy
+gradient, not the critic, is what holds it (benchmarks/results/2026-12-14/session14.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass(frozen=True)
+class RowProbe:
+    row: int
+    action_error: float
+    gradient_norm: float
+    cosine: float
+    gap: float
+
+    def text(self) -> str:
+        return (f"t={self.row}: err {self.action_error:.3f} |g| {self.gradient_norm:.2f} "
+                f"cos {self.cosine:+.2f} gap {self.gap:+.3f}")
+
+
+def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
+    """:class:`RowProbe` of ``learner`` (a ValueDICE) at rows of its expert table."""
+    table = learner.expert.table
+    probes = []
+    for row in rows:
+        state, expert_action = table.observations[row:row + 1], table.actions[row:row + 1]
+        with torch.no_grad():
+            policy_action = learner.actor.deterministic(state)
+        action = policy_action.clone().requires_grad_(True)
+        q_policy = learner.q(torch.cat([state, action], -1)).sum()
+        (gradient,) = torch.autograd.grad(q_policy, action)
+        with torch.no_grad():
+            q_expert = learner.q(torch.cat([state, expert_action], -1)).sum()
+        towards = expert_action - policy_action
+        cosine = (gradient * towards).sum() / (gradient.norm() * towards.norm()).clamp_min(1e-12)
+        probes.append(RowProbe(row, towards.pow(2).mean().item(), gradient.norm().item(),
+                               cosine.item(), (q_expert - q_policy).item()))
+    return probes
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="FIELD=VALUE", help="a ValueDICE config field (repeatable)")
+    parser.add_argument("--rows", type=int, nargs="+", default=[0, 5, 500],
+                        help="demonstration rows to probe (0: the first state)")
+    parser.add_argument("--steps", type=int, default=10_000)
+    parser.add_argument("--every", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    for text in args.overrides:
+        if "=" not in text:
+            parser.error(f"--set {text!r}: expected FIELD=VALUE")
+    if args.steps < 1 or args.every < 1:
+        parser.error("--steps and --every must be >= 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from reprdice.algos import get_algorithm, make_config
+    from reprdice.algos.base import load_imitation_data
+
+    try:
+        config = make_config("valuedice", dict(t.split("=", 1) for t in args.overrides))
+        data = load_imitation_data(args.task, 1)
+    except (ValueError, TypeError) as error:
+        print(f"critic_probe: {error}", file=sys.stderr)
+        return 2
+    learner = get_algorithm("valuedice").build(data, config, args.seed, torch.device("cpu"))
+    rows = [r for r in args.rows if 0 <= r < len(learner.expert)]
+    if len(rows) < len(args.rows):
+        print(f"critic_probe: rows beyond the demonstration's {len(learner.expert)} dropped",
+              file=sys.stderr)
+    print(f"ValueDICE on {args.task}, one demonstration, {' '.join(args.overrides) or 'defaults'}")
+    for step in range(1, args.steps + 1):
+        learner.update(learner.next_batch())
+        if step % args.every == 0:
+            print(f"{step:6d}  " + " | ".join(p.text() for p in probe_rows(learner, rows)),
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
