@@ -12,7 +12,11 @@ episode's first state) prints:
 - ``|g|``: the norm of grad_a Q(s_t, a) at the actor's action, the step the actor is given;
 - ``cos``: the cosine between that gradient and a_E - pi(s_t), where +1 means the critic
   points the actor straight at the expert's action;
-- ``gap``: Q(s_t, a_E) - Q(s_t, pi(s_t)), how much better the critic rates the expert's action.
+- ``gap``: Q(s_t, a_E) - Q(s_t, pi(s_t)), how much better the critic rates the expert's action;
+- ``w``: N times the exp term's softmax weight on the rows whose next state is s_t (1 for a
+  uniform weight, 0 for an episode's first state). The actor's gradient at s_t has weight
+  (1 - gamma) / N from the initial term plus gamma w / N from the exp term, so a state where
+  the policy is worse (lower Q(s_t, pi(s_t)), lower x) gets exponentially less of it.
 
 A critic that is right (cos near 1, gap > 0) while ``err`` stays put says that the actor does
 not get, or does not take, the step it is shown: the per-state weight of the DICE policy
@@ -35,15 +39,28 @@ class RowProbe:
     gradient_norm: float
     cosine: float
     gap: float
+    weight: float
 
     def text(self) -> str:
         return (f"t={self.row}: err {self.action_error:.3f} |g| {self.gradient_norm:.2f} "
-                f"cos {self.cosine:+.2f} gap {self.gap:+.3f}")
+                f"cos {self.cosine:+.2f} gap {self.gap:+.3f} w {self.weight:.2f}")
+
+
+def exp_term_weights(learner) -> torch.Tensor:
+    """N times the softmax weight of every expert row in the exp term, over the whole table,
+    at the actor's mean actions on the next states."""
+    table, gamma = learner.expert.table, learner.config.gamma
+    with torch.no_grad():
+        next_actions = learner.actor.deterministic(table.next_observations)
+        q_next = learner.q(torch.cat([table.next_observations, next_actions], -1)).squeeze(-1)
+        q_expert = learner.q(torch.cat([table.observations, table.actions], -1)).squeeze(-1)
+        return torch.softmax(gamma * q_next - q_expert, 0) * len(q_next)
 
 
 def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
     """:class:`RowProbe` of ``learner`` (a ValueDICE) at rows of its expert table."""
     table = learner.expert.table
+    weights = exp_term_weights(learner)
     probes = []
     for row in rows:
         state, expert_action = table.observations[row:row + 1], table.actions[row:row + 1]
@@ -56,8 +73,10 @@ def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
             q_expert = learner.q(torch.cat([state, expert_action], -1)).sum()
         towards = expert_action - policy_action
         cosine = (gradient * towards).sum() / (gradient.norm() * towards.norm()).clamp_min(1e-12)
+        leads_here = (table.next_observations == state).all(-1)
         probes.append(RowProbe(row, towards.pow(2).mean().item(), gradient.norm().item(),
-                               cosine.item(), (q_expert - q_policy).item()))
+                               cosine.item(), (q_expert - q_policy).item(),
+                               weights[leads_here].sum().item()))
     return probes
 
 

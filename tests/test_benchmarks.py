@@ -467,6 +467,11 @@ def test_critic_probe_reads_the_critics_direction_and_gap_at_a_state():
     assert row.row == 3 and row.gradient_norm == pytest.approx(1.0)
     assert row.cosine == pytest.approx(1.0) and row.gap == pytest.approx(0.4, rel=1e-5)
     assert row.action_error == pytest.approx(0.4 ** 2 / 3, rel=1e-5)
+    # Q depends on actions only and the policy is the same everywhere, so x is the same on
+    # every row: uniform weights, 1 on each row that leads to row 3 (its predecessor).
+    leads = (table.next_observations == table.observations[3]).all(-1).sum().item()
+    assert leads == 1 and row.weight == pytest.approx(1.0, rel=1e-4)
+    assert probe.probe_rows(learner, [0])[0].weight == 0.0  # an episode's first state
     learner.q = lambda pairs: pairs[:, obs_dim:obs_dim + 1]  # the critic prefers larger a_0
     (row,) = probe.probe_rows(learner, [0])
     assert row.cosine == pytest.approx(-1.0) and row.gap == pytest.approx(-0.4, rel=1e-5)
