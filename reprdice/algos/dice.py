@@ -127,6 +127,16 @@ def check_penalty_target(target_norm: float) -> None:
     ReprValueDICE 0.0234, against 0.0133 and 0.0144 at 1); ValueDICE on go2-trot (30k
     updates, seed 0) stops falling (0.15 falls per episode, against 0.95) because it stands
     instead of trotting (foot air time 1.5%, stock 34%). So the default stays 1.
+
+    Any target in between gives Q that slope. The Q gaps between the expert's and the
+    policy's actions scale with it, and so does the spread of the exp term's weights, which
+    starve the states where the policy is worst of the actor's step
+    (``benchmarks/critic_probe.py``). Measured at 0.1 with ``initial_states="telescoped"``
+    (benchmarks/results/2026-12-14/session14.md), ValueDICE, small budget, 3 seeds:
+    - Hopper: late level 78.5 (73.2 at 1);
+    - Walker2d: held-out action error 0.0690 (0.0823 at 1), but it still falls;
+    - on Walker2d's start transient the actor's error falls from 1.02 to 0.028, where at 1
+      it stays at 1.02.
     """
     if not target_norm >= 0:
         raise ValueError(f"gradient_penalty_target must be >= 0, got {target_norm}")

@@ -115,8 +115,9 @@ class ReprValueDICEConfig:
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty."""
     gradient_penalty_target: float = 1.0
-    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP) or 0
-    (zero-centred); see :func:`reprdice.algos.dice.check_penalty_target`."""
+    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP), 0
+    (zero-centred) or a slope in between such as 0.1; see
+    :func:`reprdice.algos.dice.check_penalty_target`."""
     penalize_features: bool = True
     """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
     penalises f_xi alone, as the authors' code does."""

@@ -76,8 +76,9 @@ class ValueDICEConfig:
     gradient_penalty: float = 10.0
     """Weight of the gradient penalty on Q."""
     gradient_penalty_target: float = 1.0
-    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP) or 0
-    (zero-centred); see :func:`reprdice.algos.dice.check_penalty_target`."""
+    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP), 0
+    (zero-centred) or a slope in between such as 0.1; see
+    :func:`reprdice.algos.dice.check_penalty_target`."""
     orthogonal_reg: float = 1e-4
     """Weight of the orthogonal regulariser on the actor."""
     reference_actor: bool = True
