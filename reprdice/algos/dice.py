@@ -135,8 +135,8 @@ def check_penalty_target(target_norm: float) -> None:
     (benchmarks/results/2026-12-14/session14.md), ValueDICE, small budget, 3 seeds:
     - Hopper: late level 78.5 (73.2 at 1);
     - Walker2d: held-out action error 0.0690 (0.0823 at 1), but it still falls;
-    - on Walker2d's start transient the actor's error falls from 1.02 to 0.028, where at 1
-      it stays at 1.02.
+    - on Walker2d's start transient (step 5) the actor's error falls to 0.028 in 10k
+      updates, where at 1 it stays at 0.94-1.04.
     """
     if not target_norm >= 0:
         raise ValueError(f"gradient_penalty_target must be >= 0, got {target_norm}")
