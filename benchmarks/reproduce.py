@@ -21,7 +21,8 @@ Every run is a reprdice run directory (``reprdice train``), every representation
 checkpoint, so the grid accumulates over many calls; ``--max-runs`` bounds one call's work.
 The tables are built from whatever has finished, with the number of seeds behind each
 number: the normalised score at the end, its mean over the last 40% of each curve, and the
-final policy's action MSE on expert episodes that no run imitates (STATISTICS).
+final policy's action MSE on expert episodes that no run imitates and on the ones it
+imitates (STATISTICS).
 
 Budgets (updates, evaluation every, episodes per evaluation, representation k and updates):
   tiny   smoke test: 200 updates, every 100, 2 episodes, k=32 (minutes)
@@ -458,6 +459,11 @@ STATISTICS = {
     # Ant, does not show.
     "held_out": ("action MSE on held-out expert episodes at the end (lower is closer)",
                  lambda run: run.get("action_mse_held_out"), ".4f"),
+    # The same on the demonstrations the run imitates: near the held-out figure, the policy
+    # underfits its own data (the DICE actors at the small budget, whose 1e-5 step BC
+    # matches at its own 1e-5); far below it, it overfits them.
+    "demos": ("action MSE on the imitated demonstrations at the end (against held-out: "
+              "under- or overfitting)", lambda run: run.get("action_mse_demos"), ".4f"),
 }
 
 

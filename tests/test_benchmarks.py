@@ -103,7 +103,8 @@ def test_runs_that_predate_the_logged_action_error_get_it_from_their_policy(tmp_
         "run": {"algo": "bc", "task": "hopper", "algo_config": {}},
         "algo_config": json.loads(json.dumps(asdict(make_config("bc", {})))),
         "data": {"expert_dataset": str(hopper_expert_file), "expert_episodes": 1}}))
-    (run / "summary.json").write_text(json.dumps({"normalized_score": 5.0}))
+    (run / "summary.json").write_text(json.dumps({"normalized_score": 5.0,
+                                                  "action_mse_demos": 0.0123}))
     (run / "metrics.jsonl").write_text("")
     [found] = reproduce.collect_results(tmp_path)[("1", "hopper", "bc")]
     rows = load_dataset(hopper_expert_file).select([1, 2]).transitions()  # all but the first
@@ -114,6 +115,10 @@ def test_runs_that_predate_the_logged_action_error_get_it_from_their_policy(tmp_
     out = capsys.readouterr().out
     assert "action MSE on held-out expert episodes" in out
     assert f"{expected:8.4f} +- " in out
+    # The fit to the imitated demonstrations comes from the run's summary as it is.
+    reproduce.print_table({("1", "hopper", "bc"): [found]}, ["hopper"], "demos")
+    out = capsys.readouterr().out
+    assert "action MSE on the imitated demonstrations" in out and "  0.0123 +- " in out
 
 
 @pytest.mark.slow
