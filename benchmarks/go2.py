@@ -13,6 +13,9 @@ On the "real robot" dynamics, for each task (trot, walk, turn) and seed:
   representation given with ``--representation``);
 - **ValueDICE** (``valuedice``) and **BC** (``bc``): the "real" expert data only.
 
+Both DICE learners run with this benchmark's ``DICE_SETTING`` (three dual steps, the
+telescoped initial term, a Q slope of 0.1) unless ``--reference-dice`` is given.
+
 Algorithms are taken from ``reprdice.algos.ALGORITHMS`` by name; one not registered is
 skipped with a message. Data: 17 expert episodes of 20 s per task on "real" (1020 s over the
 three tasks) and 180 non-expert episodes per task on the nominal simulator (the perturbed
@@ -58,6 +61,19 @@ LABELS = {"base_height_cm": "base height (cm)", "air_time_pct": "foot air time (
           "fell": "falls / episode"}
 REAL = {"dynamics": "real"}
 SIM = {"dynamics": "sim"}
+DICE_SETTING = {"dual_steps": "3", "initial_states": "telescoped",
+                "gradient_penalty_target": "0.1"}
+"""Config fields this benchmark sets for both DICE learners (ValueDICE and ReprValueDICE) on
+top of their own defaults, which are the ValueDICE reference's. ``--reprdice-set`` and
+``--valuedice-set`` override them field by field; ``--reference-dice`` drops them.
+
+Three dual steps per update, the telescoped initial term and a Q slope of 0.1 give the start
+of each episode, where the Go2 imitators fell, its share of the actor's step
+(``benchmarks/critic_probe.py``). Measured at 30k updates on "real"
+(benchmarks/results/2026-12-14/session14.md, session15.md): with them neither learner fell
+on go2-trot in 60 episodes over seeds 0-2, where three dual steps alone left ReprValueDICE
+0.40 falls per episode; on go2-walk and go2-turn their gaits come within about one stock
+standard deviation, closer than the reference's defaults reach in 100k updates."""
 EVAL_SEED_STRIDE = 1000
 """Evaluation seeds of different training seeds lie this far apart, so no initial state is
 shared between them."""
@@ -72,8 +88,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="rows of the table (default: all)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
                         help="training and evaluation seeds (default 0 1 2)")
-    parser.add_argument("--steps", type=int, default=100_000,
-                        help="gradient updates per imitation run (default 100000)")
+    parser.add_argument("--steps", type=int, default=30_000,
+                        help="gradient updates per imitation run (default 30000)")
     parser.add_argument("--episodes", type=int, default=20,
                         help="evaluation episodes per seed (default 20)")
     parser.add_argument("--expert-episodes", type=int, default=DATA_EPISODES["expert"],
@@ -92,6 +108,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--valuedice-set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a ValueDICE config field (repeatable), e.g. "
                              "gradient_penalty_target=0")
+    parser.add_argument("--reference-dice", action="store_true",
+                        help="ValueDICE and ReprValueDICE with their own defaults (the "
+                             "ValueDICE reference's), without this benchmark's "
+                             f"{', '.join(f'{k}={v}' for k, v in DICE_SETTING.items())}")
     parser.add_argument("--max-episode-steps", type=int, default=None,
                         help="shorten episodes (data and evaluation), for quick checks")
     parser.add_argument("--out", type=Path, default=None,
@@ -104,13 +124,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from reprdice.cli import parse_sets
 
     try:  # checked here, not after the stock controller's episodes
-        args.reprdice_overrides = {"repr_negatives": args.repr_negatives,
+        dice_setting = {} if args.reference_dice else DICE_SETTING
+        args.reprdice_overrides = {"repr_negatives": args.repr_negatives, **dice_setting,
                                    **parse_sets(args.reprdice_set)}
         make_config("reprdice", args.reprdice_overrides)
     except ValueError as error:
         parser.error(f"--reprdice-set: {error}")
     try:
-        args.valuedice_overrides = parse_sets(args.valuedice_set)
+        args.valuedice_overrides = {**dice_setting, **parse_sets(args.valuedice_set)}
         make_config("valuedice", args.valuedice_overrides)
     except ValueError as error:
         parser.error(f"--valuedice-set: {error}")

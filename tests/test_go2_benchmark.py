@@ -58,7 +58,8 @@ def test_reprdice_overrides_are_checked_before_anything_runs(capsys):
     module = load_benchmark()
     args = module.parse_args(["--reprdice-set", "normalizer=representation",
                               "--reprdice-set", "penalize_features=false"])
-    assert args.reprdice_overrides == {"repr_negatives": "all", "normalizer": "representation",
+    assert args.reprdice_overrides == {"repr_negatives": "all", **module.DICE_SETTING,
+                                       "normalizer": "representation",
                                        "penalize_features": "false"}
     for bad, reason in (("normaliser=expert", "unknown"), ("normalizer=raw", "normalizer must"),
                         ("normalizer", "FIELD=VALUE")):
@@ -68,10 +69,32 @@ def test_reprdice_overrides_are_checked_before_anything_runs(capsys):
     with pytest.raises(SystemExit):
         module.parse_args(["--valuedice-set", "gradient_penalty_target=-1"])
     assert "--valuedice-set: gradient_penalty_target must be >= 0" in capsys.readouterr().err
-    # The results' setting names ValueDICE's overrides (only when given: older files merge).
+    # The results' setting names ValueDICE's overrides (only when there are any: older
+    # files, made with the reference's defaults, merge).
     args = module.parse_args(["--valuedice-set", "gradient_penalty_target=0"])
-    assert module.result_setting(args)["valuedice_overrides"] == {"gradient_penalty_target": "0"}
-    assert "valuedice_overrides" not in module.result_setting(module.parse_args([]))
+    assert module.result_setting(args)["valuedice_overrides"] == {
+        **module.DICE_SETTING, "gradient_penalty_target": "0"}
+    reference = module.parse_args(["--reference-dice"])
+    assert reference.reprdice_overrides == {"repr_negatives": "all"}
+    assert "valuedice_overrides" not in module.result_setting(reference)
+
+
+def test_the_benchmark_dice_setting_is_the_default_and_each_field_can_be_overridden():
+    module = load_benchmark()
+    default = module.parse_args([])
+    assert default.steps == 30_000
+    assert default.valuedice_overrides == module.DICE_SETTING
+    assert default.reprdice_overrides == {"repr_negatives": "all", **module.DICE_SETTING}
+    # Spelling the setting out gives the same setting, so folders made that way still merge.
+    spelled = [f"--{algo}-set={k}={v}" for algo in ("reprdice", "valuedice")
+               for k, v in module.DICE_SETTING.items()]
+    assert module.result_setting(module.parse_args(spelled)) == module.result_setting(default)
+    one_dual_step = module.parse_args(["--valuedice-set", "dual_steps=1"])
+    assert one_dual_step.valuedice_overrides["dual_steps"] == "1"
+    assert one_dual_step.reprdice_overrides["dual_steps"] == "3"
+    from reprdice.algos import make_config
+    assert make_config("reprdice", default.reprdice_overrides).initial_states == "telescoped"
+    assert make_config("valuedice", default.valuedice_overrides).gradient_penalty_target == 0.1
 
 
 def test_falls_are_reported_seed_by_seed():
@@ -111,7 +134,8 @@ def test_results_of_earlier_calls_merge_seed_by_seed(tmp_path):
 
 def test_results_of_another_setting_are_refused_and_old_ones_kept(tmp_path, capsys):
     module = load_benchmark()
-    setting = module.result_setting(module.parse_args(["--steps", "300"]))
+    # Files from before settings were recorded were all made with the reference's defaults.
+    setting = module.result_setting(module.parse_args(["--steps", "300", "--reference-dice"]))
     (tmp_path / "results.json").write_text(json.dumps({
         "setting": {**setting, "steps": 100}, "seeds": {}, "episodes": {}}))
     with pytest.raises(ValueError, match=r"steps 100 \(this call: 300\)"):
