@@ -123,8 +123,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from reprdice.algos import make_config
     from reprdice.cli import parse_sets
 
+    dice_setting = {} if args.reference_dice else DICE_SETTING
     try:  # checked here, not after the stock controller's episodes
-        dice_setting = {} if args.reference_dice else DICE_SETTING
         args.reprdice_overrides = {"repr_negatives": args.repr_negatives, **dice_setting,
                                    **parse_sets(args.reprdice_set)}
         make_config("reprdice", args.reprdice_overrides)

@@ -460,8 +460,8 @@ STATISTICS = {
     "held_out": ("action MSE on held-out expert episodes at the end (lower is closer)",
                  lambda run: run.get("action_mse_held_out"), ".4f"),
     # The same on the demonstrations the run imitates: near the held-out figure, the policy
-    # underfits its own data (the DICE actors at the small budget, whose 1e-5 step BC
-    # matches at its own 1e-5); far below it, it overfits them.
+    # underfits its own data (the DICE actors at their 1e-5 step and the small budget, as
+    # BC does at 1e-5); far below it, it overfits them.
     "demos": ("action MSE on the imitated demonstrations at the end (against held-out: "
               "under- or overfitting)", lambda run: run.get("action_mse_demos"), ".4f"),
 }
