@@ -1,4 +1,7 @@
-"""Actor std and mean error on go2-trot demonstrations, per run."""
+"""What each run's action error on the go2-trot demonstrations is made of (first 5000
+steps: five episodes): its size, bias and RMS per joint, the policy's std, how much of it a
+lag explains, its lag-1 autocorrelation (first episode) and the observation features it
+follows. Usage, from the repository root: PYTHONPATH=. python THIS_FILE RUN_DIR ..."""
 import sys, numpy as np, torch
 from reprdice.policies import ActorPolicy
 from reprdice.data import load_dataset
@@ -23,7 +26,7 @@ for run in sys.argv[1:]:
     print("   lag coef per joint (steps)", np.round(beta, 2), f"explained {1 - (resid**2).sum() / (e**2).sum():.2f}")
     e0 = err[:999]; e1 = err[1:1000]
     print("   lag-1 autocorr per joint", np.round((e0 * e1).sum(0) / np.sqrt((e0**2).sum(0) * (e1**2).sum(0)), 2))
-    # which inputs does the error follow? correlate error norm with |normalized obs| per feature
+    # which inputs does the error follow? |correlation| of joint 0's error with each normalised feature
     xn = x.numpy()[:5000]
     c = [abs(np.corrcoef(xn[:, j], err[:, 0])[0, 1]) if xn[:, j].std() > 0 else 0 for j in range(xn.shape[1])]
     print("   top obs features correlated with joint-0 error", np.argsort(c)[::-1][:6], np.round(np.sort(c)[::-1][:6], 2))
