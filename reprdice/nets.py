@@ -63,7 +63,10 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int,
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden:
-        layers += [nn.Linear(last, width), activation()]
+        # ReLU in place on the Linear's fresh output: one (batch, width) tensor fewer to
+        # allocate and write per layer (ValueDICE's update ran about 2% faster).
+        layers += [nn.Linear(last, width),
+                   activation(inplace=True) if activation is nn.ReLU else activation()]
         last = width
     if out_dim:
         layers.append(nn.Linear(last, out_dim))
@@ -159,6 +162,47 @@ class PositiveFeatures(nn.Module):
         vector fold the scale into that vector and save a pass over (batch, k)."""
         return nn.functional.softplus(self.body(inputs))
 
+    def projected(self, inputs: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """``unscaled(inputs).float() @ weights``, (batch,), with a cheaper backward
+        (:func:`softplus_projection`)."""
+        return softplus_projection(self.body(inputs), weights)
+
+
+def _at_least_float32(tensor: torch.Tensor) -> torch.Tensor:
+    # bfloat16 products (autocast) are reduced in float32; float64 stays float64.
+    return tensor.to(torch.promote_types(tensor.dtype, torch.float32))
+
+
+class _SoftplusProjection(torch.autograd.Function):
+    # y = softplus(z) @ w. Autograd's own backward materialises the outer product dy w^T,
+    # then softplus_backward recomputes exp(z) from z: two (batch, k) passes more than the
+    # sigmoid(z) * w * dy written here. First-order only (nothing here needs more).
+    @staticmethod
+    def forward(ctx, pre: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(pre.device.type, enabled=False):  # a (batch, k) x (k,) product
+            features = nn.functional.softplus(_at_least_float32(pre))
+            weights = weights.to(features.dtype)
+            ctx.save_for_backward(pre, features, weights)
+            return features @ weights
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        pre, features, weights = ctx.saved_tensors
+        grad_pre = grad_weights = None
+        if ctx.needs_input_grad[0]:
+            grad_pre = torch.sigmoid(_at_least_float32(pre)).mul_(weights).mul_(grad.unsqueeze(-1))
+            grad_pre = grad_pre.to(pre.dtype)
+        if ctx.needs_input_grad[1]:
+            grad_weights = features.T @ grad
+        return grad_pre, grad_weights
+
+
+def softplus_projection(pre: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """softplus(pre) @ weights, at least in float32, for pre-activations (batch, k) and a (k,) vector:
+    the value and first derivatives of the plain expression, in fewer passes over (batch, k)."""
+    return _SoftplusProjection.apply(pre, weights)
+
 
 class DynamicsRepresentation(nn.Module):
     """phi(s, a) and mu(s') in R^k with P(s'|s,a) ~ phi(s,a)^T mu(s') p_n(s') (paper eq. 9).
@@ -221,17 +265,49 @@ def orthogonal_regularization(module: nn.Module) -> torch.Tensor:
 
     The orthogonal regulariser of Brock et al. (2018) as ValueDICE applies it to its actor
     (output layers included): only correlations between different units are penalised.
+    Computed per layer by :func:`off_diagonal_gram_penalty`.
     """
-    total = None
-    for layer in module.modules():
-        if isinstance(layer, nn.Linear) and layer.out_features > 1:
-            weight = layer.weight  # (out, in); rows are the units
-            gram = weight @ weight.T
-            off_diagonal = gram - torch.diag(torch.diagonal(gram))
-            term = off_diagonal.pow(2).sum()
-            total = term if total is None else total + term
-    assert total is not None, "module has no Linear layers"
-    return total
+    terms = [off_diagonal_gram_penalty(layer.weight) for layer in module.modules()
+             if isinstance(layer, nn.Linear) and layer.out_features > 1]
+    assert terms, "module has no Linear layers"
+    return torch.stack(terms).sum()
+
+
+class _OffDiagonalGramPenalty(torch.autograd.Function):
+    # R(W) = sum_{i != j} (w_i . w_j)^2 and dR/dW = 4 off(W W^T) W: the Gram matrix formed
+    # once and reused by the backward, two matrix products in all against autograd's three.
+    # A layer with more units than inputs (the first, 256 x 11) forms the small W^T W
+    # instead: ||W W^T||_F = ||W^T W||_F, so R = ||W^T W||_F^2 - sum_i ||w_i||^4, where the
+    # subtraction loses nothing, since such rows cannot be near orthogonal.
+    @staticmethod
+    def forward(ctx, weight: torch.Tensor) -> torch.Tensor:
+        out_features, in_features = weight.shape
+        ctx.small_gram = out_features > in_features
+        if ctx.small_gram:
+            gram = weight.T @ weight
+            row_norms = weight.pow(2).sum(1)
+            ctx.save_for_backward(weight, gram, row_norms)
+            return _at_least_float32(gram).pow(2).sum() - row_norms.pow(2).sum()
+        off_diagonal = weight @ weight.T
+        off_diagonal.diagonal().zero_()
+        ctx.save_for_backward(weight, off_diagonal)
+        return _at_least_float32(off_diagonal).pow(2).sum()
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        if ctx.small_gram:
+            weight, gram, row_norms = ctx.saved_tensors
+            product = weight @ gram.to(weight.dtype) - row_norms.unsqueeze(1) * weight
+        else:
+            weight, off_diagonal = ctx.saved_tensors
+            product = off_diagonal.to(weight.dtype) @ weight
+        return product.mul_(4.0 * grad)
+
+
+def off_diagonal_gram_penalty(weight: torch.Tensor) -> torch.Tensor:
+    """The squared off-diagonal entries of W W^T, summed, for one (out, in) weight matrix."""
+    return _OffDiagonalGramPenalty.apply(weight)
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:

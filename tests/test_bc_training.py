@@ -56,6 +56,22 @@ def test_orthogonal_regularizer_vanishes_on_orthogonal_rows():
 
 
 
+@pytest.mark.parametrize("shape", [(6, 6), (9, 4), (3, 8)])
+def test_orthogonal_regularizer_value_and_gradient_match_the_definition(shape):
+    # Square, tall (more units than inputs: the small Gram matrix) and wide weights.
+    torch.manual_seed(0)
+    weight = torch.randn(*shape, dtype=torch.float64, requires_grad=True)
+    gram = weight @ weight.T
+    by_definition = (gram - torch.diag(torch.diagonal(gram))).pow(2).sum()
+    layer = torch.nn.Linear(shape[1], shape[0]).double()
+    layer.weight = torch.nn.Parameter(weight.detach().clone())
+    value = orthogonal_regularization(layer)
+    torch.testing.assert_close(value, by_definition)
+    (expected,) = torch.autograd.grad(by_definition, weight)
+    (got,) = torch.autograd.grad(value, layer.weight)
+    torch.testing.assert_close(got, expected)
+
+
 def test_squashed_log_std_maps_the_head_output_by_tanh_into_its_bounds():
     actor = TanhGaussianActor(obs_dim=2, act_dim=1, hidden=(4,), squash_log_std=True)
     with torch.no_grad():

@@ -411,6 +411,25 @@ def test_written_out_feature_gradient_equals_autograd():
     torch.testing.assert_close(grad_fast, grad_reference)
 
 
+def test_softplus_projection_matches_the_plain_expression():
+    # Its hand-written backward against autograd's, in float64 (finite differences) and on
+    # the features' own float32 pass (what ReprValueDICE replaced).
+    from reprdice.nets import PositiveFeatures, softplus_projection
+    torch.manual_seed(0)
+    pre = torch.randn(6, 9, dtype=torch.float64, requires_grad=True) * 4
+    weights = torch.randn(9, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(softplus_projection, (pre, weights))
+    features = PositiveFeatures(5, (16, 16), 32)
+    points = torch.randn(7, 5, requires_grad=True)
+    omega = torch.randn(32, requires_grad=True)
+    fast = features.projected(points, omega)
+    plain = features.unscaled(points) @ omega
+    torch.testing.assert_close(fast, plain)
+    for a, b in zip(torch.autograd.grad(fast.pow(2).sum(), (points, omega)),
+                    torch.autograd.grad(plain.pow(2).sum(), (points, omega))):
+        torch.testing.assert_close(a, b)
+
+
 def test_feature_penalty_grows_with_omega_and_vanishes_with_it():
     # With omega = 0 the penalised function is f_xi alone, so both settings agree; once
     # omega is large, phi^T omega dominates the penalised gradient.
