@@ -43,8 +43,8 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`);
   (s', a'), (s0, a0) is new: one pass, whose gradient flows to the actions only, with phi's
   1/sqrt(k) folded into omega and the softplus head's product with omega differentiated by
   hand (:func:`reprdice.nets.softplus_projection`). The feature penalty adds one pass of phi at the B interpolates
-  (0.73x the updates/s of f_xi alone: 36.0 against 49.0, float32, 1 thread,
-  benchmarks/speed.py). f_xi sees its 3B rows in one pass, the actor its 2B rows in one pass;
+  (0.83x the updates/s of f_xi alone: 46.1 against 55.8, float32, 1 thread,
+  benchmarks/speed.py, session 17). f_xi sees its 3B rows in one pass, the actor its 2B rows in one pass;
   no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. The training loop runs the inline pre-training before the first
