@@ -1,22 +1,31 @@
-"""Does a ValueDICE actor follow its critic at chosen states of the demonstration?
+"""Does a ValueDICE or ReprValueDICE actor follow its critic at chosen states of the
+demonstration?
 
     python benchmarks/critic_probe.py --task walker2d
     python benchmarks/critic_probe.py --task walker2d --set gradient_penalty_target=0.1 \
         --set initial_states=telescoped --rows 0 5 500
+    python benchmarks/critic_probe.py --task walker2d --algo reprdice --representation DIR
 
-Trains ValueDICE on the task's first expert demonstration (``--set FIELD=VALUE`` changes its
-config) and, at each checkpoint, for each demonstration row t (``--rows``: t = 0 is the
-episode's first state) prints:
+Trains the learner (``--algo``, ValueDICE by default) on the task's first expert
+demonstration (``--set FIELD=VALUE`` changes its config; ReprValueDICE reuses the
+representation artifact ``--representation`` or pre-trains one inline) and, at each
+checkpoint, for each demonstration row t (``--rows``: t = 0 is the episode's first state)
+prints:
 
 - ``err``: the squared error of the actor's mean action against the expert's, per dimension;
 - ``|g|``: the norm of grad_a Q(s_t, a) at the actor's action, the step the actor is given;
 - ``cos``: the cosine between that gradient and a_E - pi(s_t), where +1 means the critic
   points the actor straight at the expert's action;
 - ``gap``: Q(s_t, a_E) - Q(s_t, pi(s_t)), how much better the critic rates the expert's action;
+  for ReprValueDICE also ``feat``, the same gap in phi(s, a)^T omega alone (the part of Q
+  that the representation carries; the rest is f_xi's, since the log term depends on s only);
 - ``w``: N times the exp term's softmax weight on the rows whose next state is s_t (1 for a
   uniform weight, 0 for an episode's first state). The actor's gradient at s_t has weight
   (1 - gamma) / N from the initial term plus gamma w / N from the exp term, so a state where
   the policy is worse (lower Q(s_t, pi(s_t)), lower x) gets exponentially less of it.
+
+The actor probed is the one the updates train: with ``actor_average`` it is the iterate, not
+the average that the evaluations roll out.
 
 A critic that is right (cos near 1, gap > 0) while ``err`` stays put says that the actor does
 not get, or does not take, the step it is shown: the per-state weight of the DICE policy
@@ -32,6 +41,9 @@ from dataclasses import dataclass
 import torch
 
 
+ALGOS = {"valuedice": "ValueDICE", "reprdice": "ReprValueDICE"}
+
+
 @dataclass(frozen=True)
 class RowProbe:
     row: int
@@ -40,10 +52,21 @@ class RowProbe:
     cosine: float
     gap: float
     weight: float
+    feature_gap: float | None = None
 
     def text(self) -> str:
+        feature = "" if self.feature_gap is None else f" feat {self.feature_gap:+.3f}"
         return (f"t={self.row}: err {self.action_error:.3f} |g| {self.gradient_norm:.2f} "
-                f"cos {self.cosine:+.2f} gap {self.gap:+.3f} w {self.weight:.2f}")
+                f"cos {self.cosine:+.2f} gap {self.gap:+.3f}{feature} w {self.weight:.2f}")
+
+
+def feature_value(learner, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor | None:
+    """phi(s, a)^T omega of a ReprValueDICE learner, None for any other."""
+    features = getattr(learner, "features", None)
+    if features is None:
+        return None
+    head = features.phi_net
+    return head.projected(torch.cat([states, actions], -1), learner.omega * head.scale)
 
 
 def exp_term_weights(learner) -> torch.Tensor:
@@ -52,13 +75,14 @@ def exp_term_weights(learner) -> torch.Tensor:
     table, gamma = learner.expert.table, learner.config.gamma
     with torch.no_grad():
         next_actions = learner.actor.deterministic(table.next_observations)
-        q_next = learner.q(torch.cat([table.next_observations, next_actions], -1)).squeeze(-1)
-        q_expert = learner.q(torch.cat([table.observations, table.actions], -1)).squeeze(-1)
+        q_next = learner.q_values(table.next_observations, next_actions)
+        q_expert = learner.q_values(table.observations, table.actions)
         return torch.softmax(gamma * q_next - q_expert, 0) * len(q_next)
 
 
 def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
-    """:class:`RowProbe` of ``learner`` (a ValueDICE) at rows of its expert table."""
+    """:class:`RowProbe` of ``learner`` (a ValueDICE or ReprValueDICE) at rows of its
+    expert table."""
     table = learner.expert.table
     weights = exp_term_weights(learner)
     probes = []
@@ -67,24 +91,30 @@ def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
         with torch.no_grad():
             policy_action = learner.actor.deterministic(state)
         action = policy_action.clone().requires_grad_(True)
-        q_policy = learner.q(torch.cat([state, action], -1)).sum()
+        q_policy = learner.q_values(state, action).sum()
         (gradient,) = torch.autograd.grad(q_policy, action)
         with torch.no_grad():
-            q_expert = learner.q(torch.cat([state, expert_action], -1)).sum()
+            q_expert = learner.q_values(state, expert_action).sum()
+            feature_policy = feature_value(learner, state, policy_action)
+            feature_gap = (None if feature_policy is None else
+                           (feature_value(learner, state, expert_action) - feature_policy).item())
         towards = expert_action - policy_action
         cosine = (gradient * towards).sum() / (gradient.norm() * towards.norm()).clamp_min(1e-12)
         leads_here = (table.next_observations == state).all(-1)
         probes.append(RowProbe(row, towards.pow(2).mean().item(), gradient.norm().item(),
                                cosine.item(), (q_expert - q_policy).item(),
-                               weights[leads_here].sum().item()))
+                               weights[leads_here].sum().item(), feature_gap))
     return probes
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", required=True)
+    parser.add_argument("--algo", choices=sorted(ALGOS), default="valuedice")
+    parser.add_argument("--representation", default=None, metavar="DIR",
+                        help="ReprValueDICE: a representation artifact to reuse")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="FIELD=VALUE", help="a ValueDICE config field (repeatable)")
+                        metavar="FIELD=VALUE", help="a config field of --algo (repeatable)")
     parser.add_argument("--rows", type=int, nargs="+", default=[0, 5, 500],
                         help="demonstration rows to probe (0: the first state)")
     parser.add_argument("--steps", type=int, default=10_000)
@@ -96,6 +126,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--set {text!r}: expected FIELD=VALUE")
     if args.steps < 1 or args.every < 1:
         parser.error("--steps and --every must be >= 1")
+    if args.representation is not None and args.algo != "reprdice":
+        parser.error("--representation needs --algo reprdice")
     return args
 
 
@@ -105,17 +137,19 @@ def main(argv: list[str] | None = None) -> int:
     from reprdice.algos.base import load_imitation_data
 
     try:
-        config = make_config("valuedice", dict(t.split("=", 1) for t in args.overrides))
+        config = make_config(args.algo, dict(t.split("=", 1) for t in args.overrides))
         data = load_imitation_data(args.task, 1)
-    except (ValueError, TypeError) as error:
+        extra = {} if args.representation is None else {"representation": args.representation}
+        learner = get_algorithm(args.algo).build(data, config, args.seed, torch.device("cpu"),
+                                                 **extra)
+    except (ValueError, TypeError, FileNotFoundError) as error:
         print(f"critic_probe: {error}", file=sys.stderr)
         return 2
-    learner = get_algorithm("valuedice").build(data, config, args.seed, torch.device("cpu"))
     rows = [r for r in args.rows if 0 <= r < len(learner.expert)]
     if len(rows) < len(args.rows):
         print(f"critic_probe: rows beyond the demonstration's {len(learner.expert)} dropped",
               file=sys.stderr)
-    print(f"ValueDICE on {args.task}, one demonstration, {' '.join(args.overrides) or 'defaults'}")
+    print(f"{ALGOS[args.algo]} on {args.task}, one demonstration, {' '.join(args.overrides) or 'defaults'}")
     for step in range(1, args.steps + 1):
         learner.update(learner.next_batch())
         if step % args.every == 0:

@@ -482,8 +482,42 @@ def test_critic_probe_reads_the_critics_direction_and_gap_at_a_state():
     assert row.cosine == pytest.approx(-1.0) and row.gap == pytest.approx(-0.4, rel=1e-5)
 
 
+def test_critic_probe_splits_the_reprdice_gap_into_its_feature_part():
+    import torch
+
+    from algo_support import build, tiny_data
+    from reprdice.algos.repr_valuedice import repr_q
+
+    probe = _load_benchmark("critic_probe")
+    learner = build("reprdice", tiny_data(auxiliary=False))
+    learner.update(learner.next_batch())
+    table, tables = learner.expert.table, learner.tables
+    with torch.no_grad():
+        learner.omega.copy_(torch.randn_like(learner.omega))
+        # Q on the expert rows as the update assembles it from its feature tables
+        theta = torch.nn.functional.softplus(learner.theta_raw)
+        f_values = learner.f(torch.cat([table.observations, table.actions], -1)).squeeze(-1)
+        from_tables = repr_q(f_values, tables.phi @ learner.omega,
+                             tables.mu @ theta + 1 - learner.config.gamma)
+        torch.testing.assert_close(learner.q_values(table.observations, table.actions),
+                                   from_tables)
+        last = learner.f[-1]
+        last.weight.zero_()  # f_xi = 0 (its last layer has no bias): the gap is phi^T omega's
+        assert last.bias is None
+    (row,) = probe.probe_rows(learner, [2])
+    assert row.feature_gap is not None and row.feature_gap != 0.0
+    assert row.gap == pytest.approx(row.feature_gap, rel=1e-5, abs=1e-6)
+    with torch.no_grad():
+        learner.omega.zero_()  # and now none of it
+    assert probe.probe_rows(learner, [2])[0].feature_gap == 0.0
+    assert "feat" in row.text()
+
+
 def test_critic_probe_refuses_a_malformed_override(capsys):
     probe = _load_benchmark("critic_probe")
     with pytest.raises(SystemExit):
         probe.main(["--task", "hopper", "--set", "dual_steps"])
     assert "expected FIELD=VALUE" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        probe.main(["--task", "hopper", "--representation", "somewhere"])
+    assert "--representation needs --algo reprdice" in capsys.readouterr().err

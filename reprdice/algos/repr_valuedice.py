@@ -357,6 +357,16 @@ class ReprValueDICE(MinMaxUpdate):
         metrics["reprvaluedice/omega_norm"] = self.omega.detach().norm()  # after the step
         return metrics
 
+    def q_values(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) of eq. 17, (N,), at states normalised as the actor's (absorbing
+        indicator last): what the update computes from its tables, evaluated anywhere."""
+        self._ensure_representation()
+        pairs = torch.cat([observations, actions], -1)
+        phi_head = self.features.phi_net
+        phi_omega = phi_head.projected(pairs, self.omega * phi_head.scale)
+        log_arg = log_argument(self.features.mu(observations), self.theta_raw, self.config.gamma)
+        return repr_q(self.f(pairs).squeeze(-1), phi_omega, log_arg)
+
     def dual_parameters(self) -> list[nn.Parameter]:
         return [self.omega, self.theta_raw, *self.f.parameters()]
 

@@ -162,6 +162,10 @@ class ValueDICE(MinMaxUpdate):
     def dual_optimizer(self) -> torch.optim.Optimizer:
         return self.q_optimizer
 
+    def q_values(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """nu(s, a) = Q(s, a), (N,), at normalised states (absorbing indicator last)."""
+        return self.q(torch.cat([observations, actions], -1)).squeeze(-1)
+
     def dual_parameters(self) -> list[torch.nn.Parameter]:
         return list(self.q.parameters())
 
