@@ -10,7 +10,9 @@ Two tables, one row per run directory (or policy file):
   imitated demonstrations, as training's ``eval/action_mse_held_out``), split by the step
   of the episode: its first state, steps 1-9, 10-49 and 50 on. A DICE learner sees an
   episode's first state only in its (1 - gamma)-weighted initial term, never as a next
-  state; this shows what that costs.
+  state; this shows what that costs. The same split on the demonstrations the run imitated
+  follows: a policy that fits its demonstrations' start but not the held-out episodes'
+  generalises badly there, rather than learning too little there.
 - **Handover**: the normalised score when the shipped expert acts for the first K steps of
   each evaluation episode and the policy after, with the mean episode length. If a good
   start saves the episode, the policy fails at the start; if not, later.
@@ -52,17 +54,19 @@ def run_settings(run: Path) -> dict:
     return json.loads(config.read_text())["run"] if config.is_file() else {}
 
 
-def held_out_episodes(task: str, run: Path) -> list[dict[str, np.ndarray]]:
-    """The expert episodes a run did not imitate, as its training measured them."""
+def expert_episodes(task: str, run: Path) -> tuple[list[dict[str, np.ndarray]],
+                                                   list[dict[str, np.ndarray]]]:
+    """(the expert episodes a run imitated, those it did not), as its training read them."""
     from reprdice.algos.base import load_imitation_data
 
     config = run_settings(run)
     data = load_imitation_data(task, int(config.get("expert_episodes", 1)),
                                config.get("expert_dataset"),
                                env_options=config.get("env_options") or None)
+    imitated = [data.expert.episode(i) for i in range(data.expert.num_episodes)]
     if data.held_out is None:  # the run imitated every episode of its expert dataset
-        return []
-    return [data.held_out.episode(i) for i in range(data.held_out.num_episodes)]
+        return imitated, []
+    return imitated, [data.held_out.episode(i) for i in range(data.held_out.num_episodes)]
 
 
 def error_by_step(policy, episodes: list[dict[str, np.ndarray]]) -> dict[str, float]:
@@ -122,16 +126,17 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(str(error))
     width = max(len(run) for run in args.runs) + 2
 
-    print(f"\naction MSE against the expert on held-out expert episodes, by episode step ({args.task})")
-    print(f"{'run':{width}s}" + "".join(f"{label:>10s}" for *_, label in SPANS))
     folders = {run: Path(run) if Path(run).is_dir() else Path(run).parent for run in args.runs}
-    for run, policy in policies.items():
-        episodes = held_out_episodes(args.task, folders[run])
-        if not episodes:
-            print(f"{run:{width}s}  - (it imitated every episode of its expert dataset)")
-            continue
-        errors = error_by_step(policy, episodes)
-        print(f"{run:{width}s}" + "".join(f"{errors[label]:10.4f}" for *_, label in SPANS))
+    episodes = {run: expert_episodes(args.task, folders[run]) for run in args.runs}
+    for which, title in ((1, "held-out expert episodes"), (0, "the demonstrations it imitated")):
+        print(f"\naction MSE against the expert on {title}, by episode step ({args.task})")
+        print(f"{'run':{width}s}" + "".join(f"{label:>10s}" for *_, label in SPANS))
+        for run, policy in policies.items():
+            if not episodes[run][which]:
+                print(f"{run:{width}s}  - (it imitated every episode of its expert dataset)")
+                continue
+            errors = error_by_step(policy, episodes[run][which])
+            print(f"{run:{width}s}" + "".join(f"{errors[label]:10.4f}" for *_, label in SPANS))
 
     if args.handover:
         print(f"\nnormalised score, or return where the task has none (mean episode length), "

@@ -432,8 +432,12 @@ def test_diagnose_policy_splits_the_error_by_step_and_hands_over_from_the_expert
     assert diagnose.main([str(run), "--task", "hopper", "--handover", "0", "1000",
                           "--episodes", "2"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    error_row = lines[lines.index(next(l for l in lines if l.startswith("action MSE"))) + 2].split()
-    assert error_row[0] == str(run) and all(0.0 <= float(v) < 10.0 for v in error_row[1:])
+    titles = [i for i, line in enumerate(lines) if line.startswith("action MSE")]
+    assert len(titles) == 2 and "held-out" in lines[titles[0]]
+    assert "the demonstrations it imitated" in lines[titles[1]]
+    for title in titles:
+        error_row = lines[title + 2].split()
+        assert error_row[0] == str(run) and all(0.0 <= float(v) < 10.0 for v in error_row[1:])
     cells = lines[-1].replace("(", " ").replace(")", " ").split()[1:]
     (score_0, length_0), (score_all, length_all) = zip(cells[::2], cells[1::2])
     # With the expert acting all 1000 steps the episode is the expert's; 20 BC updates fall.
