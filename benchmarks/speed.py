@@ -32,6 +32,8 @@ The columns:
   x authors    upd/cpu-s over the authors' rate
   x norm.      the same ratio after scaling both by their matmul speed (ours measured here,
                theirs 120 / 200 GFLOP/s on 1 / 2 threads)
+  3x needs     the share of 'matmul' that 3x the authors' rate would take at this row's
+               FLOPs per update: above 100% no float32 code doing these products reaches it
 """
 
 from __future__ import annotations
@@ -196,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
               "rates are contaminated: compare 'x norm.' and upd/cpu-s, which account for it.")
     header = (f"{'algorithm':36s} {'precision':9s} {'thr':>3s} {'upd/s':>7s} {'upd/cpu-s':>9s} {'GFLOP/upd':>9s} "
               f"{'GFLOP/s':>7s} {'matmul':>7s} {'share':>6s} {'authors':>7s} {'x authors':>9s} "
-              f"{'x norm.':>7s}")
+              f"{'x norm.':>7s} {'3x needs':>8s}")
     print(header)
     print("-" * len(header))
     for threads in args.threads:
@@ -210,9 +212,10 @@ def main(argv: list[str] | None = None) -> int:
             ratio = f"{cpu_rate / base:9.2f}" if base else f"{'-':>9s}"
             normalised = (f"{(cpu_rate / matmul) / (base / AUTHORS_MATMUL[threads]):7.2f}"
                           if base else f"{'-':>7s}")
+            needed = f"{3 * base * flops / 1e9 / matmul:8.0%}" if base else f"{'-':>8s}"
             print(f"{name:36s} {precision:9s} {threads:3d} {rate:7.1f} {cpu_rate:9.1f} "
                   f"{flops / 1e9:9.2f} {achieved:7.1f} {matmul:7.1f} {achieved / matmul:6.0%} "
-                  f"{base if base else '-':>7} {ratio} {normalised}", flush=True)
+                  f"{base if base else '-':>7} {ratio} {normalised} {needed}", flush=True)
     return 0
 
 

@@ -127,6 +127,7 @@ def test_speed_table_prints_every_algorithm():
                "--hidden", "32", "--batch", "32", "--precision", "float32")
     for name in ("pretrain", "reprdice", "valuedice"):
         assert f"\n{name} " in out
+    assert "3x needs" in out
 
 
 def test_penalty_ablation_table_from_hand_written_curves(tmp_path, capsys):
