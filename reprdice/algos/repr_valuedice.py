@@ -42,10 +42,10 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`);
   per step only their projections on omega and theta are taken. Only phi at the policy's pairs
   (s', a'), (s0, a0) is new: one pass, whose gradient flows to the actions only, with phi's
   1/sqrt(k) folded into omega and the softplus head's product with omega differentiated by
-  hand (:func:`reprdice.nets.softplus_projection`). The feature penalty adds one pass of phi at the B interpolates
-  (0.83x the updates/s of f_xi alone: 46.1 against 55.8, float32, 1 thread,
-  benchmarks/speed.py, session 17). f_xi sees its 3B rows in one pass, the actor its 2B rows in one pass;
-  no value leaves the device during an update.
+  hand (:func:`reprdice.nets.softplus_projection`). The feature penalty adds one pass of phi
+  at the B interpolates (0.83x the updates/s of f_xi alone: 46.1 against 55.8, float32,
+  1 thread, benchmarks/speed.py, session 17). f_xi sees its 3B rows in one pass, the actor
+  its 2B rows in one pass; no value leaves the device during an update.
 - The representation is an artifact (``representation=DIR``) or is pre-trained inline on the
   expert and auxiliary data. The training loop runs the inline pre-training before the first
   update (:meth:`ReprValueDICE.pretrain_inline`) into ``RUN/representation``, where it
