@@ -60,15 +60,6 @@ class RowProbe:
                 f"cos {self.cosine:+.2f} gap {self.gap:+.3f}{feature} w {self.weight:.2f}")
 
 
-def feature_value(learner, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor | None:
-    """phi(s, a)^T omega of a ReprValueDICE learner, None for any other."""
-    features = getattr(learner, "features", None)
-    if features is None:
-        return None
-    head = features.phi_net
-    return head.projected(torch.cat([states, actions], -1), learner.omega * head.scale)
-
-
 def exp_term_weights(learner) -> torch.Tensor:
     """N times the softmax weight of every expert row in the exp term, over the whole table,
     at the actor's mean actions on the next states."""
@@ -95,9 +86,10 @@ def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
         (gradient,) = torch.autograd.grad(q_policy, action)
         with torch.no_grad():
             q_expert = learner.q_values(state, expert_action).sum()
-            feature_policy = feature_value(learner, state, policy_action)
-            feature_gap = (None if feature_policy is None else
-                           (feature_value(learner, state, expert_action) - feature_policy).item())
+            feature_gap = None
+            if hasattr(learner, "feature_values"):  # ReprValueDICE: phi^T omega's share
+                feature_gap = (learner.feature_values(state, expert_action)
+                               - learner.feature_values(state, policy_action)).item()
         towards = expert_action - policy_action
         cosine = (gradient * towards).sum() / (gradient.norm() * towards.norm()).clamp_min(1e-12)
         leads_here = (table.next_observations == state).all(-1)

@@ -416,7 +416,7 @@ def test_softplus_projection_matches_the_plain_expression():
     # the features' own float32 pass (what ReprValueDICE replaced).
     from reprdice.nets import PositiveFeatures, softplus_projection
     torch.manual_seed(0)
-    pre = torch.randn(6, 9, dtype=torch.float64, requires_grad=True) * 4
+    pre = (torch.randn(6, 9, dtype=torch.float64) * 4).requires_grad_()
     weights = torch.randn(9, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(softplus_projection, (pre, weights))
     features = PositiveFeatures(5, (16, 16), 32)

@@ -357,15 +357,24 @@ class ReprValueDICE(MinMaxUpdate):
         metrics["reprvaluedice/omega_norm"] = self.omega.detach().norm()  # after the step
         return metrics
 
+    def _phi_omega(self, pairs: torch.Tensor) -> torch.Tensor:
+        # phi(s, a)^T omega with phi's 1/sqrt(k) folded into omega, never keeping the
+        # (rows, k) features.
+        phi_head = self.features.phi_net
+        return phi_head.projected(pairs, self.omega * phi_head.scale)
+
+    def feature_values(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """phi(s, a)^T omega, (N,): the part of Q that the representation carries."""
+        self._ensure_representation()
+        return self._phi_omega(torch.cat([observations, actions], -1))
+
     def q_values(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Q(s, a) of eq. 17, (N,), at states normalised as the actor's (absorbing
         indicator last): what the update computes from its tables, evaluated anywhere."""
         self._ensure_representation()
         pairs = torch.cat([observations, actions], -1)
-        phi_head = self.features.phi_net
-        phi_omega = phi_head.projected(pairs, self.omega * phi_head.scale)
         log_arg = log_argument(self.features.mu(observations), self.theta_raw, self.config.gamma)
-        return repr_q(self.f(pairs).squeeze(-1), phi_omega, log_arg)
+        return repr_q(self.f(pairs).squeeze(-1), self._phi_omega(pairs), log_arg)
 
     def dual_parameters(self) -> list[nn.Parameter]:
         return [self.omega, self.theta_raw, *self.f.parameters()]
@@ -389,9 +398,7 @@ class ReprValueDICE(MinMaxUpdate):
             policy_pairs = torch.cat([policy_states, actions.float()], -1)
             expert_pairs = torch.cat([s, a], -1)
             f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)
-            # phi at the policy's pairs is only ever multiplied by omega: fold phi's
-            # 1/sqrt(k) into omega and project there, never keeping the (2B, k) features.
-            phi_omega_policy = phi_head.projected(policy_pairs, self.omega * phi_head.scale)
+            phi_omega_policy = self._phi_omega(policy_pairs)
             penalty = None
             if dual:
                 points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
