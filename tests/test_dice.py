@@ -13,13 +13,13 @@ import torch
 from torch import nn
 
 from algo_support import build, run, tiny_data
-from reprdice.algos.dice import (dice_objective, gradient_penalty, log_mean_exp,
+from reprdice.algos.dice import (action_anchor, dice_objective, gradient_penalty, log_mean_exp,
                                  minmax_step)
 from reprdice.algos.repr_valuedice import (ReprValueDICE, ReprValueDICEConfig, log_argument,
                                            repr_q)
 from reprdice.algos.representation import Representation, RepresentationConfig
 from reprdice.data import Normalizer
-from reprdice.nets import DynamicsRepresentation
+from reprdice.nets import DynamicsRepresentation, TanhGaussianActor
 
 GAMMA = 0.99
 EXPERT_ACTION, POLICY_ACTION, LR = 0.2, 0.6, 0.1
@@ -630,3 +630,44 @@ def test_averaged_actor_leaves_training_alone_acts_and_survives_a_checkpoint(nam
     assert run(resumed, 2) == run(averaged, 2)
     for a, b in zip(resumed.averaged_actor.parameters(), averaged.averaged_actor.parameters()):
         torch.testing.assert_close(a, b)
+
+
+def test_action_anchor_is_the_mean_squared_error_over_real_rows():
+    actor = TanhGaussianActor(2, 2, (4,))
+    with torch.no_grad():  # tanh(mean) = (0.5, -0.25) everywhere
+        actor.mean.weight.zero_()
+        actor.mean.bias.copy_(torch.atanh(torch.tensor([0.5, -0.25])))
+    # Last coordinate: the absorbing indicator; the third row is absorbing and left out.
+    observations = torch.tensor([[0.3, 0.0], [-1.0, 0.0], [2.0, 1.0]])
+    actions = torch.tensor([[0.5, 0.75], [0.0, -0.25], [-1.0, 1.0]])
+    # Row errors: (0, -1) -> 0.5; (0.5, 0) -> 0.125; mean 0.3125.
+    with torch.no_grad():
+        assert float(action_anchor(actor, observations, actions)) == pytest.approx(0.3125)
+        assert float(action_anchor(actor, observations[2:], actions[2:])) == 0.0
+
+
+@pytest.mark.parametrize("name", ["valuedice", "reprdice"])
+def test_bc_anchor_joins_the_actor_loss_only_and_pulls_the_actor_to_the_expert(name):
+    with pytest.raises(ValueError, match="bc_weight must be >= 0"):
+        _dice_learner(name, bc_weight=-1.0)
+    key = f"{'reprvaluedice' if name == 'reprdice' else 'valuedice'}/action_anchor"
+    plain, anchored = _dice_learner(name), _dice_learner(name, bc_weight=100.0)
+    assert key not in run(plain, 1)[0]
+    # The anchor's value on the batch is the one action_anchor gives for it.
+    batch = anchored.next_batch()
+    expert = batch[1] if name == "reprdice" else batch[0]
+    want = float(action_anchor(anchored.actor, expert.observations, expert.actions).detach())
+    _, _, policy_penalty, metrics = anchored._losses(batch, True, True)
+    assert float(metrics[key]) == pytest.approx(want, rel=1e-6)
+    orthogonal_key = key.replace("action_anchor", "orthogonal_reg")
+    assert float(policy_penalty) == pytest.approx(
+        anchored.config.orthogonal_reg * float(metrics[orthogonal_key]) + 100.0 * want, rel=1e-5)
+    # It changes the actor's step, not the dual's: the first step's dual metrics match.
+    first_plain, first_anchored = run(_dice_learner(name), 1)[0], run(_dice_learner(name, bc_weight=100.0), 1)[0]
+    assert first_plain[key.replace("action_anchor", "dual_loss")] == pytest.approx(
+        first_anchored[key.replace("action_anchor", "dual_loss")])
+    # A dominant anchor drives the deterministic action's error down (a BC-sized step).
+    history = run(_dice_learner(name, bc_weight=100.0, actor_lr=1e-3), 300)
+    early = np.mean([m[key] for m in history[:20]])
+    late = np.mean([m[key] for m in history[-20:]])
+    assert late < 0.5 * early

@@ -24,6 +24,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from reprdice.nets import TanhGaussianActor
 from reprdice.policies import ActorPolicy
 
 # Added to input gradients before their norm, as in the ValueDICE code: keeps the norm's
@@ -110,6 +111,32 @@ def average_into(average: nn.Module, current: nn.Module, decay: float, updates: 
     with torch.no_grad():
         for kept, new in zip(average.parameters(), current.parameters()):
             kept.lerp_(new, 1.0 - d)
+
+
+def check_bc_weight(weight: float) -> None:
+    """0: the actor ascends the DICE objective alone (the papers). w > 0: its step also
+    descends w * :func:`action_anchor`, the squared error of its deterministic action on the
+    batch's expert pairs, a behaviour-cloning anchor that is not part of ValueDICE or
+    ReprValueDICE. Why one exists: on go2-trot the DICE actors fit the demonstrations 40x
+    worse than BC (action MSE 2.0-2.8e-4 against 5.7e-6), and about 70% of that error is a
+    response to sensor noise the demonstrator does not have
+    (benchmarks/results/2026-12-14/session16.md); the anchor pulls the actor's input
+    gradient towards the demonstrator's, which the critic's action gradient pins down only
+    loosely."""
+    if not weight >= 0:
+        raise ValueError(f"bc_weight must be >= 0 (0: no anchor), got {weight}")
+
+
+def action_anchor(actor: TanhGaussianActor, observations: torch.Tensor,
+                  actions: torch.Tensor) -> torch.Tensor:
+    """mean over the real rows and action coordinates of (tanh(mean(s)) - a)^2: the actor's
+    deterministic action against the expert's, the quantity ``eval/action_mse_demos``
+    reports. Rows whose state is the absorbing state (indicator, the last coordinate, 1)
+    are left out: no decision is taken there and their action is a uniform draw. Zero when
+    the batch has no real row."""
+    real = (observations[:, -1] < 0.5).to(actions.dtype)
+    squared = (actor.deterministic(observations).float() - actions).pow(2).mean(-1)
+    return (squared * real).sum() / real.sum().clamp_min(1.0)
 
 
 def check_decay_steps(decay_steps: int) -> None:

@@ -77,8 +77,8 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, check_actor_average, check_decay_steps,
-                                 check_dual_steps, check_initial_states, check_penalty_target,
+from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
+                                 check_bc_weight, check_decay_steps, check_dual_steps, check_initial_states, check_penalty_target,
                                  check_update_order, dice_objective, gradient_norm_penalty,
                                  input_gradient, interpolate, relu_mlp_input_gradient)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
@@ -144,6 +144,10 @@ class ReprValueDICEConfig:
     dual_steps: int = 1
     """Dual steps per update, on batches of their own; the policy steps once
     (:func:`reprdice.algos.dice.check_dual_steps`)."""
+    bc_weight: float = 0.0
+    """0: the paper's actor objective. w > 0 adds w times the squared error of the actor's
+    deterministic action on the expert batch to the actor's loss, a behaviour-cloning
+    anchor outside the paper (:func:`reprdice.algos.dice.check_bc_weight`)."""
     normalizer: str = "expert"
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data). phi and mu are re-based
@@ -171,6 +175,7 @@ class ReprValueDICEConfig:
 
     def __post_init__(self) -> None:
         check_precision(self.precision)
+        check_bc_weight(self.bc_weight)
         check_initial_states(self.initial_states)
         check_decay_steps(self.actor_lr_decay_steps)
         check_actor_average(self.actor_average)
@@ -395,6 +400,7 @@ class ReprValueDICE(MinMaxUpdate):
             with torch.set_grad_enabled(policy):
                 actions, _ = self.actor.sample(policy_states, generator=self.noise)
                 orthogonal = orthogonal_regularization(self.actor).float()
+                anchor = action_anchor(self.actor, s, a) if c.bc_weight else None
             policy_pairs = torch.cat([policy_states, actions.float()], -1)
             expert_pairs = torch.cat([s, a], -1)
             f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)
@@ -422,12 +428,16 @@ class ReprValueDICE(MinMaxUpdate):
             q_initial_next=q_next if c.initial_states == "telescoped" else None)
         metrics.update({"reprvaluedice/orthogonal_reg": orthogonal.detach(),
                         "reprvaluedice/log_argument_min": arg_s.detach().min()})
+        policy_penalty = c.orthogonal_reg * orthogonal
+        if anchor is not None:
+            metrics["reprvaluedice/action_anchor"] = anchor.detach()
+            policy_penalty = policy_penalty + c.bc_weight * anchor
         if penalty is not None:
             metrics.update({
                 "reprvaluedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
                 "reprvaluedice/gradient_penalty": penalty.detach()})
             penalty = c.gradient_penalty * penalty
-        return objective, penalty, c.orthogonal_reg * orthogonal, metrics
+        return objective, penalty, policy_penalty, metrics
 
     def inline_representation(self) -> Representation | None:
         """The representation this learner pre-trained itself, or None when it reuses an

@@ -44,8 +44,8 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, check_actor_average, check_decay_steps,
-                                 check_dual_steps, check_initial_states, check_penalty_target,
+from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
+                                 check_bc_weight, check_decay_steps, check_dual_steps, check_initial_states, check_penalty_target,
                                  check_update_order, dice_objective, gradient_penalty,
                                  interpolate)
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -103,9 +103,14 @@ class ValueDICEConfig:
     dual_steps: int = 1
     """Dual steps per update, on batches of their own; the policy steps once
     (:func:`reprdice.algos.dice.check_dual_steps`)."""
+    bc_weight: float = 0.0
+    """0: the reference's actor objective. w > 0 adds w times the squared error of the
+    actor's deterministic action on the expert batch to the actor's loss, a
+    behaviour-cloning anchor outside ValueDICE (:func:`reprdice.algos.dice.check_bc_weight`)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision)
+        check_bc_weight(self.bc_weight)
         check_initial_states(self.initial_states)
         check_update_order(self.update_order)
         check_dual_steps(self.dual_steps)
@@ -210,17 +215,22 @@ class ValueDICE(MinMaxUpdate):
                 penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
             with torch.set_grad_enabled(policy):
                 orthogonal = orthogonal_regularization(self.actor).float()
+                anchor = action_anchor(self.actor, s, a) if c.bc_weight else None
         q_replay = q_values[3:] if replay is not None else (None, None)
         telescoped = q_values[1] if c.initial_states == "telescoped" else None
         objective, metrics = dice_objective(*q_values[:3], c.gamma, *q_replay,
                                             replay_weight=c.replay_weight,
                                             q_initial_next=telescoped)
         metrics["valuedice/orthogonal_reg"] = orthogonal.detach()
+        policy_penalty = c.orthogonal_reg * orthogonal
+        if anchor is not None:
+            metrics["valuedice/action_anchor"] = anchor.detach()
+            policy_penalty = policy_penalty + c.bc_weight * anchor
         if penalty is not None:
             metrics.update({"valuedice/dual_loss": (objective + c.gradient_penalty * penalty).detach(),
                             "valuedice/gradient_penalty": penalty.detach()})
             penalty = c.gradient_penalty * penalty
-        return objective, penalty, c.orthogonal_reg * orthogonal, metrics
+        return objective, penalty, policy_penalty, metrics
 
     def state_dict(self) -> dict[str, Any]:
         return {"config": asdict(self.config), "actor": self.actor.state_dict(),
