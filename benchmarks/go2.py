@@ -263,20 +263,31 @@ def format_table(results: dict[str, dict[str, list[dict[str, float]]]],
 
 
 def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list[str]:
-    """The issue's targets for ReprValueDICE against the stock controller, over all tasks."""
+    """The issue's targets for ReprValueDICE against the stock controller, task by task.
+
+    Not pooled over tasks: the stock std over the three tasks is mostly the gap between them
+    (2.5 cm of height, 25 points of air time), so a pooled check passes a gait that misses on
+    one task by several of that task's own standard deviations (go2-trot, sessions 14-18).
+    """
     if "stock" not in results or "reprdice" not in results:
         return []
-    stock = aggregate([e for eps in results["stock"].values() for e in eps])
-    learned = aggregate([e for eps in results["reprdice"].values() for e in eps])
-    notes = [f"ReprValueDICE falls per episode: {learned['fell']['mean']:.2f} (target 0)"]
-    for k in ("base_height_cm", "air_time_pct", "front_force_pct"):
-        gap = abs(learned[k]["mean"] - stock[k]["mean"])
-        notes.append(f"{LABELS[k]}: |{learned[k]['mean']:.2f} - {stock[k]['mean']:.2f}| = "
-                     f"{gap:.2f} {'<=' if gap <= stock[k]['std'] else '>'} stock std "
-                     f"{stock[k]['std']:.2f}")
-    for k in ("lin_vel_error", "yaw_rate_error"):
-        ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
-        notes.append(f"{LABELS[k]}: {ratio:.2f}x the stock controller's (target <= 1.5x)")
+    notes = []
+    for task, learned_episodes in results["reprdice"].items():
+        if not results["stock"].get(task) or not learned_episodes:
+            continue
+        stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
+        notes.append(f"{task}: ReprValueDICE falls per episode: {learned['fell']['mean']:.2f} "
+                     "(target 0)")
+        for k in ("base_height_cm", "air_time_pct", "front_force_pct"):
+            gap = abs(learned[k]["mean"] - stock[k]["mean"])
+            notes.append(f"{task}: {LABELS[k]}: |{learned[k]['mean']:.3f} - "
+                         f"{stock[k]['mean']:.3f}| = {gap:.3f} "
+                         f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
+                         f"{stock[k]['std']:.3f}")
+        for k in ("lin_vel_error", "yaw_rate_error"):
+            ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
+            notes.append(f"{task}: {LABELS[k]}: {ratio:.2f}x the stock controller's "
+                         "(target <= 1.5x)")
     return notes
 
 

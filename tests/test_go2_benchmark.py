@@ -157,3 +157,24 @@ def test_results_of_another_setting_are_refused_and_old_ones_kept(tmp_path, caps
     assert json.loads((tmp_path / "results.before-merge.json").read_text())["args"] == {
         "seeds": "[0]"}
     assert "not merged" in capsys.readouterr().err
+
+
+def test_targets_are_checked_task_by_task_not_pooled():
+    module = load_benchmark()
+    metrics = ("base_height_cm", "air_time_pct", "front_force_pct", "lin_vel_error",
+               "yaw_rate_error", "heading_drift_deg", "fell")
+
+    def episode(height: float, air: float) -> dict[str, float]:
+        return {**dict.fromkeys(metrics, 0.1), "base_height_cm": height, "air_time_pct": air,
+                "fell": 0.0}
+    # Stock trot barely varies; the learned trot is 0.03 cm low: 3 trot std off, which a
+    # check pooled with the walk (2.5 cm higher) would pass.
+    results = {"stock": {"go2-trot": [episode(27.81, 34.0), episode(27.83, 34.0)],
+                         "go2-walk": [episode(30.2, 39.0), episode(30.4, 39.0)]},
+               "reprdice": {"go2-trot": [episode(27.79, 34.0), episode(27.79, 34.0)],
+                            "go2-walk": [episode(30.3, 39.0), episode(30.3, 39.0)]}}
+    notes = module.target_checks(results)
+    assert "go2-trot: base height (cm): |27.790 - 27.820| = 0.030 > stock std 0.010" in notes
+    assert "go2-walk: base height (cm): |30.300 - 30.300| = 0.000 <= stock std 0.100" in notes
+    assert "go2-trot: ReprValueDICE falls per episode: 0.00 (target 0)" in notes
+    assert not any(note.startswith("ReprValueDICE falls") for note in notes)
