@@ -122,7 +122,9 @@ def check_bc_weight(weight: float) -> None:
     response to sensor noise the demonstrator does not have
     (benchmarks/results/2026-12-14/session16.md); the anchor pulls the actor's input
     gradient towards the demonstrator's, which the critic's action gradient pins down only
-    loosely."""
+    loosely. The anchor is computed, and logged as ``action_anchor``, in the passes that
+    step the policy only (with ``update_order="alternating"`` the logged metrics are the
+    dual pass's, so it is not logged there)."""
     if not weight >= 0:
         raise ValueError(f"bc_weight must be >= 0 (0: no anchor), got {weight}")
 

@@ -78,7 +78,8 @@ from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
-                                 check_bc_weight, check_decay_steps, check_dual_steps, check_initial_states, check_penalty_target,
+                                 check_bc_weight, check_decay_steps, check_dual_steps,
+                                 check_initial_states, check_penalty_target,
                                  check_update_order, dice_objective, gradient_norm_penalty,
                                  input_gradient, interpolate, relu_mlp_input_gradient)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
@@ -400,7 +401,8 @@ class ReprValueDICE(MinMaxUpdate):
             with torch.set_grad_enabled(policy):
                 actions, _ = self.actor.sample(policy_states, generator=self.noise)
                 orthogonal = orthogonal_regularization(self.actor).float()
-                anchor = action_anchor(self.actor, s, a) if c.bc_weight else None
+                # Only a pass that steps the policy needs it (not the dual-only ones).
+                anchor = action_anchor(self.actor, s, a) if c.bc_weight and policy else None
             policy_pairs = torch.cat([policy_states, actions.float()], -1)
             expert_pairs = torch.cat([s, a], -1)
             f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)

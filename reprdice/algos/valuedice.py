@@ -45,7 +45,8 @@ import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
-                                 check_bc_weight, check_decay_steps, check_dual_steps, check_initial_states, check_penalty_target,
+                                 check_bc_weight, check_decay_steps, check_dual_steps,
+                                 check_initial_states, check_penalty_target,
                                  check_update_order, dice_objective, gradient_penalty,
                                  interpolate)
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -215,7 +216,8 @@ class ValueDICE(MinMaxUpdate):
                 penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
             with torch.set_grad_enabled(policy):
                 orthogonal = orthogonal_regularization(self.actor).float()
-                anchor = action_anchor(self.actor, s, a) if c.bc_weight else None
+                # Only a pass that steps the policy needs it (not the dual-only ones).
+                anchor = action_anchor(self.actor, s, a) if c.bc_weight and policy else None
         q_replay = q_values[3:] if replay is not None else (None, None)
         telescoped = q_values[1] if c.initial_states == "telescoped" else None
         objective, metrics = dice_objective(*q_values[:3], c.gamma, *q_replay,
