@@ -338,7 +338,9 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # and the dual stepped once per update
     "dual_steps": lambda saved: 1,
     # and the policy was the actor's last iterate
-    "actor_average": lambda saved: 0.0}
+    "actor_average": lambda saved: 0.0,
+    # and the actor had no behaviour-cloning anchor
+    "bc_weight": lambda saved: 0.0}
 
 
 def stale_fields(run: Path) -> list[str]:

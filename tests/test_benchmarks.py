@@ -198,6 +198,49 @@ def test_reproduction_table_leaves_out_runs_made_with_an_older_default(tmp_path)
 
 
 
+# The algorithm config fields that runs kept in the grids were written with (session 17's
+# config.json files). A field added since must say, in PREDATED_FIELDS, what the code did
+# before it; otherwise every run made before it drops out of the tables at once, as all
+# the DICE runs did when bc_weight came in.
+FIELDS_OF_KEPT_RUNS = {
+    "bc": {"batch_size", "hidden", "lr", "orthogonal_reg", "weight_decay"},
+    "valuedice": {"actor_average", "actor_hidden", "actor_lr", "actor_lr_decay_steps",
+                  "batch_size", "dual_steps", "gamma", "gradient_penalty",
+                  "gradient_penalty_target", "hidden", "initial_states", "orthogonal_reg",
+                  "precision", "q_lr", "reference_actor", "replay_weight", "update_order"},
+    "reprdice": {"actor_average", "actor_hidden", "actor_lr", "actor_lr_decay_steps",
+                 "batch_size", "dual_lr", "dual_steps", "f_hidden", "gamma",
+                 "gradient_penalty", "gradient_penalty_target", "initial_states", "normalizer",
+                 "orthogonal_reg", "penalize_features", "precision", "reference_actor",
+                 "repr_batch_size", "repr_feature_dim", "repr_hidden", "repr_log_reg",
+                 "repr_lr", "repr_negatives", "repr_precision", "repr_steps", "update_order"}}
+
+
+@pytest.mark.parametrize("algo", sorted(FIELDS_OF_KEPT_RUNS))
+def test_a_run_written_before_a_new_field_stays_in_the_table(tmp_path, algo):
+    import json
+    from dataclasses import asdict, fields
+
+    from reprdice.algos import make_config
+
+    reproduce = _load_benchmark("reproduce")
+    current = json.loads(json.dumps(asdict(make_config(algo, {}))))
+    new_fields = {f.name for f in fields(make_config(algo, {}))} - FIELDS_OF_KEPT_RUNS[algo]
+    assert new_fields <= set(reproduce.PREDATED_FIELDS), (
+        f"{algo}: say in PREDATED_FIELDS what the code did before "
+        f"{sorted(new_fields - set(reproduce.PREDATED_FIELDS))}")
+    # A run of that time, with the values the current defaults give the fields it has.
+    run = tmp_path / "experiment1" / "hopper" / algo / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({
+        "run": {"algo": algo, "algo_config": {}, "aux_datasets": []},
+        "algo_config": {k: v for k, v in current.items() if k in FIELDS_OF_KEPT_RUNS[algo]}}))
+    for name, value in reproduce.PREDATED_FIELDS.items():
+        if name in current and name not in FIELDS_OF_KEPT_RUNS[algo]:
+            assert value({"run": {"algo_config": {}}}) == current[name], name
+    assert reproduce.stale_fields(run) == []
+
+
 def test_stale_runs_are_set_aside_not_deleted(tmp_path):
     # --rerun-stale: a finished run made before the reference actor became the default is
     # stale; set_aside moves it under GRID/stale/ (numbered when one is already there).
