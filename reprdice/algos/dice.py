@@ -19,12 +19,13 @@ import copy
 import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
-from reprdice.nets import TanhGaussianActor
+from reprdice.nets import TanhGaussianActor, check_precision
 from reprdice.policies import ActorPolicy
 
 # Added to input gradients before their norm, as in the ValueDICE code: keeps the norm's
@@ -169,6 +170,70 @@ def check_penalty_target(target_norm: float) -> None:
     """
     if not target_norm >= 0:
         raise ValueError(f"gradient_penalty_target must be >= 0, got {target_norm}")
+
+
+@dataclass(frozen=True)
+class DICEOptions:
+    """The options ValueDICE's and ReprValueDICE's configs share: the discount, the actor and
+    its step, the gradient penalty, and how an update samples and steps. Each learner's
+    config adds its own critic's fields."""
+
+    gamma: float = 0.99
+    """Discount."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor."""
+    actor_lr: float = 1e-5
+    """Adam learning rate of the actor."""
+    actor_lr_decay_steps: int = 0
+    """0: the actor's learning rate stays ``actor_lr`` (the reference). N > 0: it falls from
+    ``actor_lr`` to 0 along a half cosine over the first N updates (:func:`decayed_lr`); set
+    N to the run's updates."""
+    actor_average: float = 0.0
+    """0: the policy is the actor's last iterate (the reference); d in (0, 1): an exponential
+    moving average of the actor's weights with decay d, e.g. 0.999
+    (:func:`check_actor_average`)."""
+    gradient_penalty: float = 10.0
+    """Weight of the gradient penalty on the critic."""
+    gradient_penalty_target: float = 1.0
+    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP), 0
+    (zero-centred) or a slope in between such as 0.1 (:func:`check_penalty_target`)."""
+    orthogonal_reg: float = 1e-4
+    """Weight of the orthogonal regulariser on the actor."""
+    reference_actor: bool = True
+    """The ValueDICE reference's actor (:func:`reprdice.nets.reference_actor`: orthogonal
+    initialisation, log-std squashed by tanh, initial std 0.22); False: PyTorch's default
+    initialisation and a clamped log-std (initial std 1), this project's actor before
+    session 5."""
+    batch_size: int = 256
+    """Expert transitions per update (ValueDICE draws as many replay ones when it has
+    auxiliary data)."""
+    precision: str = "float32"
+    """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
+    initial_states: str = "states"
+    """s0: the batch's expert states (the reference), its next states reusing a' (half the
+    policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
+    batch's states with the initial term telescoped over its transitions
+    (:func:`check_initial_states`)."""
+    update_order: str = "simultaneous"
+    """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
+    dual first, as the paper's Algorithm 1 (:func:`check_update_order`)."""
+    dual_steps: int = 1
+    """Dual steps per update, on batches of their own; the policy steps once
+    (:func:`check_dual_steps`)."""
+    bc_weight: float = 0.0
+    """0: the papers' actor objective. w > 0 adds w times the squared error of the actor's
+    deterministic action on the expert batch to the actor's loss, a behaviour-cloning
+    anchor outside both papers (:func:`check_bc_weight`)."""
+
+    def __post_init__(self) -> None:
+        check_precision(self.precision)
+        check_bc_weight(self.bc_weight)
+        check_initial_states(self.initial_states)
+        check_update_order(self.update_order)
+        check_dual_steps(self.dual_steps)
+        check_decay_steps(self.actor_lr_decay_steps)
+        check_actor_average(self.actor_average)
+        check_penalty_target(self.gradient_penalty_target)
 
 
 def decayed_lr(base_lr: float, update: int, decay_steps: int) -> float:

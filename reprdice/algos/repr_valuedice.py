@@ -77,16 +77,14 @@ import torch
 from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
-                                 check_bc_weight, check_decay_steps, check_dual_steps,
-                                 check_initial_states, check_penalty_target,
-                                 check_update_order, dice_objective, gradient_norm_penalty,
-                                 input_gradient, interpolate, relu_mlp_input_gradient)
+from reprdice.algos.dice import (DICEOptions, MinMaxUpdate, action_anchor, dice_objective,
+                                 gradient_norm_penalty, input_gradient, interpolate,
+                                 relu_mlp_input_gradient)
 from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
                                            pretrain)
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (DynamicsRepresentation, autocast, check_precision, make_actor,
+from reprdice.nets import (DynamicsRepresentation, autocast, make_actor,
                            orthogonal_regularization)
 
 # Rows of the feature tables computed per forward pass when they are built.
@@ -95,60 +93,17 @@ NORMALIZERS = ("representation", "expert")
 
 
 @dataclass(frozen=True)
-class ReprValueDICEConfig:
-    gamma: float = 0.99
-    """Discount."""
-    actor_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of the actor."""
+class ReprValueDICEConfig(DICEOptions):
+    """ReprValueDICE's options: the shared DICE ones (:class:`reprdice.algos.dice.DICEOptions`),
+    its critic's, and those of pre-training when it runs inline."""
+
     f_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of f_xi, the free part of Q."""
     dual_lr: float = 1e-3
     """Adam learning rate of omega, theta and xi."""
-    actor_lr: float = 1e-5
-    """Adam learning rate of the actor."""
-    actor_lr_decay_steps: int = 0
-    """0: the actor's learning rate stays ``actor_lr`` (the reference). N > 0: it falls from
-    ``actor_lr`` to 0 along a half cosine over the first N updates
-    (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
-    actor_average: float = 0.0
-    """0: the policy is the actor's last iterate (the reference); d in (0, 1): an exponential
-    moving average of the actor's weights with decay d, e.g. 0.999
-    (:func:`reprdice.algos.dice.check_actor_average`)."""
-    gradient_penalty: float = 10.0
-    """Weight of the gradient penalty."""
-    gradient_penalty_target: float = 1.0
-    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP), 0
-    (zero-centred) or a slope in between such as 0.1; see
-    :func:`reprdice.algos.dice.check_penalty_target`."""
     penalize_features: bool = True
     """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
     penalises f_xi alone, as the authors' code does."""
-    orthogonal_reg: float = 1e-4
-    """Weight of the orthogonal regulariser on the actor."""
-    reference_actor: bool = True
-    """The ValueDICE reference's actor (:func:`reprdice.nets.reference_actor`: orthogonal
-    initialisation, log-std squashed by tanh, initial std 0.22); False: PyTorch's default
-    initialisation and a clamped log-std (initial std 1), this project's actor before
-    session 5."""
-    batch_size: int = 256
-    """Expert transitions per update."""
-    precision: str = "float32"
-    """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
-    initial_states: str = "states"
-    """s0: the batch's expert states (the reference), its next states reusing a' (half the
-    policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
-    batch's states with the initial term telescoped over its transitions
-    (:func:`reprdice.algos.dice.check_initial_states`)."""
-    update_order: str = "simultaneous"
-    """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
-    dual first, as the paper's Algorithm 1 (:func:`reprdice.algos.dice.check_update_order`)."""
-    dual_steps: int = 1
-    """Dual steps per update, on batches of their own; the policy steps once
-    (:func:`reprdice.algos.dice.check_dual_steps`)."""
-    bc_weight: float = 0.0
-    """0: the paper's actor objective. w > 0 adds w times the squared error of the actor's
-    deterministic action on the expert batch to the actor's loss, a behaviour-cloning
-    anchor outside the paper (:func:`reprdice.algos.dice.check_bc_weight`)."""
     normalizer: str = "expert"
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data). phi and mu are re-based
@@ -175,14 +130,7 @@ class ReprValueDICEConfig:
     """Inline pre-training: float32 or bfloat16 matrix products."""
 
     def __post_init__(self) -> None:
-        check_precision(self.precision)
-        check_bc_weight(self.bc_weight)
-        check_initial_states(self.initial_states)
-        check_decay_steps(self.actor_lr_decay_steps)
-        check_actor_average(self.actor_average)
-        check_penalty_target(self.gradient_penalty_target)
-        check_update_order(self.update_order)
-        check_dual_steps(self.dual_steps)
+        super().__post_init__()
         if self.normalizer not in NORMALIZERS:
             raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
                              f"got {self.normalizer!r}")

@@ -44,80 +44,24 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (MinMaxUpdate, action_anchor, check_actor_average,
-                                 check_bc_weight, check_decay_steps, check_dual_steps,
-                                 check_initial_states, check_penalty_target,
-                                 check_update_order, dice_objective, gradient_penalty,
-                                 interpolate)
+from reprdice.algos.dice import (DICEOptions, MinMaxUpdate, action_anchor, dice_objective,
+                                 gradient_penalty, interpolate)
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (autocast, check_precision, make_actor, mlp, orthogonal_init_,
+from reprdice.nets import (autocast, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
 
 
 @dataclass(frozen=True)
-class ValueDICEConfig:
-    gamma: float = 0.99
-    """Discount."""
+class ValueDICEConfig(DICEOptions):
+    """ValueDICE's options: the shared DICE ones (:class:`reprdice.algos.dice.DICEOptions`)
+    and its nu network's."""
+
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the Q (nu) network."""
-    actor_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of the actor."""
     q_lr: float = 1e-3
     """Adam learning rate of Q."""
-    actor_lr: float = 1e-5
-    """Adam learning rate of the actor."""
-    actor_lr_decay_steps: int = 0
-    """0: the actor's learning rate stays ``actor_lr`` (the reference). N > 0: it falls from
-    ``actor_lr`` to 0 along a half cosine over the first N updates
-    (:func:`reprdice.algos.dice.decayed_lr`); set N to the run's updates."""
-    actor_average: float = 0.0
-    """0: the policy is the actor's last iterate (the reference); d in (0, 1): an exponential
-    moving average of the actor's weights with decay d, e.g. 0.999
-    (:func:`reprdice.algos.dice.check_actor_average`)."""
-    gradient_penalty: float = 10.0
-    """Weight of the gradient penalty on Q."""
-    gradient_penalty_target: float = 1.0
-    """Input-gradient norm the penalty pulls towards: 1 (the reference's WGAN-GP), 0
-    (zero-centred) or a slope in between such as 0.1; see
-    :func:`reprdice.algos.dice.check_penalty_target`."""
-    orthogonal_reg: float = 1e-4
-    """Weight of the orthogonal regulariser on the actor."""
-    reference_actor: bool = True
-    """The ValueDICE reference's actor (:func:`reprdice.nets.reference_actor`: orthogonal
-    initialisation, log-std squashed by tanh, initial std 0.22); False: PyTorch's default
-    initialisation and a clamped log-std (initial std 1), this project's actor before
-    session 5."""
     replay_weight: float = 0.1
     """Mixture weight of auxiliary ("replay") data in the objective, when there is any."""
-    batch_size: int = 256
-    """Expert (and replay) transitions per update."""
-    precision: str = "float32"
-    """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
-    initial_states: str = "states"
-    """s0: the batch's expert states (the reference), its next states reusing a' (half the
-    policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
-    batch's states with the initial term telescoped over its transitions
-    (:func:`reprdice.algos.dice.check_initial_states`)."""
-    update_order: str = "simultaneous"
-    """Dual and policy steps from one graph (the reference) or alternating, the dual first
-    (:func:`reprdice.algos.dice.check_update_order`)."""
-    dual_steps: int = 1
-    """Dual steps per update, on batches of their own; the policy steps once
-    (:func:`reprdice.algos.dice.check_dual_steps`)."""
-    bc_weight: float = 0.0
-    """0: the reference's actor objective. w > 0 adds w times the squared error of the
-    actor's deterministic action on the expert batch to the actor's loss, a
-    behaviour-cloning anchor outside ValueDICE (:func:`reprdice.algos.dice.check_bc_weight`)."""
-
-    def __post_init__(self) -> None:
-        check_precision(self.precision)
-        check_bc_weight(self.bc_weight)
-        check_initial_states(self.initial_states)
-        check_update_order(self.update_order)
-        check_dual_steps(self.dual_steps)
-        check_decay_steps(self.actor_lr_decay_steps)
-        check_actor_average(self.actor_average)
-        check_penalty_target(self.gradient_penalty_target)
 
 
 def q_network(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> torch.nn.Sequential:
