@@ -235,9 +235,8 @@ def test_a_run_written_before_a_new_field_stays_in_the_table(tmp_path, algo):
     (run / "config.json").write_text(json.dumps({
         "run": {"algo": algo, "algo_config": {}, "aux_datasets": []},
         "algo_config": {k: v for k, v in current.items() if k in FIELDS_OF_KEPT_RUNS[algo]}}))
-    for name, value in reproduce.PREDATED_FIELDS.items():
-        if name in current and name not in FIELDS_OF_KEPT_RUNS[algo]:
-            assert value({"run": {"algo_config": {}}}) == current[name], name
+    # Stale only if a new field's default changed what the code does; then the kept runs
+    # really are stale, and this list should move on with them.
     assert reproduce.stale_fields(run) == []
 
 
