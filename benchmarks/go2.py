@@ -59,6 +59,8 @@ LABELS = {"base_height_cm": "base height (cm)", "air_time_pct": "foot air time (
           "front_force_pct": "front-foot force share (%)", "lin_vel_error": "|v - v*| (m/s)",
           "yaw_rate_error": "|w - w*| (rad/s)", "heading_drift_deg": "heading drift (deg)",
           "fell": "falls / episode"}
+GAIT = ("base_height_cm", "air_time_pct", "front_force_pct")
+"""The gait metrics whose target is "within one stock standard deviation"."""
 REAL = {"dynamics": "real"}
 SIM = {"dynamics": "sim"}
 DICE_SETTING = {"dual_steps": "3", "initial_states": "telescoped",
@@ -263,50 +265,95 @@ def format_table(results: dict[str, dict[str, list[dict[str, float]]]],
 
 
 def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list[str]:
-    """The issue's targets for ReprValueDICE against the stock controller, task by task.
+    """The issue's targets (set for ReprValueDICE) checked for every trained method against
+    the stock controller, task by task, over all seeds' episodes.
 
     Not pooled over tasks: the stock std over the three tasks is mostly the gap between them
     (2.5 cm of height, 25 points of air time), so a pooled check passes a gait that misses on
     one task by several of that task's own standard deviations (go2-trot, sessions 14-18).
     """
-    if "stock" not in results or "reprdice" not in results:
+    if "stock" not in results:
         return []
     notes = []
-    for task, learned_episodes in results["reprdice"].items():
-        if not results["stock"].get(task) or not learned_episodes:
+    for method, per_task in results.items():
+        if method == "stock":
             continue
-        stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
-        notes.append(f"{task}: ReprValueDICE falls per episode: {learned['fell']['mean']:.2f} "
-                     "(target 0)")
-        for k in ("base_height_cm", "air_time_pct", "front_force_pct"):
-            gap = abs(learned[k]["mean"] - stock[k]["mean"])
-            notes.append(f"{task}: {LABELS[k]}: |{learned[k]['mean']:.3f} - "
-                         f"{stock[k]['mean']:.3f}| = {gap:.3f} "
-                         f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
-                         f"{stock[k]['std']:.3f}")
-        for k in ("lin_vel_error", "yaw_rate_error"):
-            ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
-            notes.append(f"{task}: {LABELS[k]}: {ratio:.2f}x the stock controller's "
-                         "(target <= 1.5x)")
+        name = METHODS[method]
+        for task, learned_episodes in per_task.items():
+            if not results["stock"].get(task) or not learned_episodes:
+                continue
+            stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
+            notes.append(f"{task}: {name} falls per episode: {learned['fell']['mean']:.2f} "
+                         "(target 0)")
+            for k in GAIT:
+                gap = abs(learned[k]["mean"] - stock[k]["mean"])
+                notes.append(f"{task}: {name} {LABELS[k]}: |{learned[k]['mean']:.3f} - "
+                             f"{stock[k]['mean']:.3f}| = {gap:.3f} "
+                             f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
+                             f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std)")
+            for k in ("lin_vel_error", "yaw_rate_error"):
+                ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
+                notes.append(f"{task}: {name} {LABELS[k]}: {ratio:.2f}x the stock "
+                             "controller's (target <= 1.5x)")
     return notes
+
+
+def std_off(gap: float, std: float) -> str:
+    return f"{gap / std:.2f}" if std > 0 else ("0.00" if gap == 0 else "inf")
+
+
+def split_by_seed(episodes: list[dict[str, float]],
+                  order: list[int]) -> dict[int, list[dict[str, float]]]:
+    """Episodes stored seed after seed, in the order ``order``, as many per seed."""
+    n = len(episodes) // len(order)
+    return {seed: episodes[i * n:(i + 1) * n] for i, seed in enumerate(order)}
 
 
 def falls_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
                   seeds: dict[str, dict[str, list[int]]]) -> list[str]:
-    """Falls per episode of each trained method, task by task and seed by seed (episodes
-    are stored seed after seed, in the order of ``seeds[method][task]``, as many per seed):
-    a mean over seeds hides whether one seed falls often or every seed falls sometimes."""
+    """Falls per episode of each trained method, task by task and seed by seed: a mean over
+    seeds hides whether one seed falls often or every seed falls sometimes."""
     lines = []
     for method, per_task in results.items():
         if method == "stock":
             continue
         for task, eps in per_task.items():
-            order = seeds[method][task]
-            n = len(eps) // len(order)
-            falls = [np.mean([e["fell"] for e in eps[i * n:(i + 1) * n]])
-                     for i in range(len(order))]
+            falls = {seed: np.mean([e["fell"] for e in seed_eps])
+                     for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items()}
             lines.append(f"{METHODS[method]} {task} falls per episode by seed: " + ", ".join(
-                f"seed {seed} {fall:.2f}" for seed, fall in zip(order, falls)))
+                f"seed {seed} {fall:.2f}" for seed, fall in falls.items()))
+    return lines
+
+
+def gait_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
+                 seeds: dict[str, dict[str, list[int]]]) -> list[str]:
+    """How many stock standard deviations each trained method's gait is off, seed by seed,
+    against the stock controller's episodes of the same evaluation seeds. On go2-trot, whose
+    stock height varies by 0.005 cm, one training seed lands beyond one std of it by chance
+    (BC included, session 19); the seeds' spread says how much a pooled check rests on."""
+    if "stock" not in results:
+        return []
+    lines = []
+    for method, per_task in results.items():
+        if method == "stock":
+            continue
+        for task, eps in per_task.items():
+            if not results["stock"].get(task):
+                continue
+            stock = split_by_seed(results["stock"][task], seeds["stock"][task])
+            cells = []
+            for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items():
+                if seed not in stock:
+                    continue
+                offs = []
+                for k in GAIT:
+                    target = np.array([e[k] for e in stock[seed]])
+                    learned = np.mean([e[k] for e in seed_eps])
+                    offs.append(std_off(abs(learned - target.mean()), float(target.std())))
+                cells.append(f"seed {seed} " + " / ".join(offs))
+            if len(cells) > 1:  # one seed's line would repeat the pooled check
+                lines.append(f"{METHODS[method]} {task} gait std off by seed (height / air "
+                             "time / front-foot share): " + ", ".join(cells))
     return lines
 
 
@@ -500,7 +547,8 @@ def main(argv: list[str] | None = None) -> int:
     results, seeds = flatten(per_seed)
     tasks = [t for t in COMMANDS if any(t in per_task for per_task in results.values())]
     table = format_table(results, tasks)
-    notes = target_checks(results) + falls_by_seed(results, seeds)
+    notes = (target_checks(results) + falls_by_seed(results, seeds)
+             + gait_by_seed(results, seeds))
     total = time.perf_counter() - started
     print()
     print(table)

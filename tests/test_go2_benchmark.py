@@ -174,7 +174,32 @@ def test_targets_are_checked_task_by_task_not_pooled():
                "reprdice": {"go2-trot": [episode(27.79, 34.0), episode(27.79, 34.0)],
                             "go2-walk": [episode(30.3, 39.0), episode(30.3, 39.0)]}}
     notes = module.target_checks(results)
-    assert "go2-trot: base height (cm): |27.790 - 27.820| = 0.030 > stock std 0.010" in notes
-    assert "go2-walk: base height (cm): |30.300 - 30.300| = 0.000 <= stock std 0.100" in notes
+    assert ("go2-trot: ReprValueDICE base height (cm): |27.790 - 27.820| = 0.030 > stock std "
+            "0.010 (3.00 std)") in notes
+    assert ("go2-walk: ReprValueDICE base height (cm): |30.300 - 30.300| = 0.000 <= stock std "
+            "0.100 (0.00 std)") in notes
     assert "go2-trot: ReprValueDICE falls per episode: 0.00 (target 0)" in notes
     assert not any(note.startswith("ReprValueDICE falls") for note in notes)
+    # BC and ValueDICE get the same checks, so the table says what they reach too.
+    results["bc"] = {"go2-trot": [episode(27.82, 34.0), episode(27.82, 34.0)]}
+    assert ("go2-trot: BC base height (cm): |27.820 - 27.820| = 0.000 <= stock std 0.010 "
+            "(0.00 std)") in module.target_checks(results)
+
+
+def test_gait_is_compared_seed_by_seed_with_the_same_seeds_stock_episodes():
+    module = load_benchmark()
+
+    def episode(height: float, air: float, front: float) -> dict[str, float]:
+        return {"base_height_cm": height, "air_time_pct": air, "front_force_pct": front}
+    # Stock seeds 0 and 1 stand 1 cm apart; each seed's learned height is 0.5 of its own
+    # seed's std above it (std 0.1 and 0.2), and seed 7 has no stock episodes to compare.
+    stock = [episode(27.9, 34.0, 24.0), episode(28.1, 34.0, 25.0),
+             episode(28.8, 35.0, 24.0), episode(29.2, 35.0, 25.0)]
+    learned = [episode(28.05, 34.0, 24.5), episode(28.05, 34.0, 24.5),
+               episode(29.1, 35.0, 24.0), episode(29.1, 35.0, 24.0),
+               episode(30.0, 30.0, 20.0), episode(30.0, 30.0, 20.0)]
+    results = {"stock": {"go2-trot": stock}, "reprdice": {"go2-trot": learned}}
+    seeds = {"stock": {"go2-trot": [0, 1]}, "reprdice": {"go2-trot": [0, 1, 7]}}
+    assert module.gait_by_seed(results, seeds) == [
+        "ReprValueDICE go2-trot gait std off by seed (height / air time / front-foot share): "
+        "seed 0 0.50 / 0.00 / 0.00, seed 1 0.50 / 0.00 / 1.00"]

@@ -15,15 +15,18 @@ import sys
 
 import numpy as np
 
-CHECK = re.compile(r"- (go2-\w+): (.+?): \|([-\d.]+) - ([-\d.]+)\| = [\d.]+ (?:<=|>) stock std ([\d.]+)")
-rows: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+# Tables before session 20 checked ReprValueDICE only and did not name it on these lines.
+CHECK = re.compile(r"- (go2-\w+): (?:(ReprValueDICE|ValueDICE|BC) )?(.+?): "
+                   r"\|([-\d.]+) - ([-\d.]+)\| = [\d.]+ (?:<=|>) stock std ([\d.]+)")
+rows: dict[tuple[str, str, str], list[tuple[float, float, float]]] = {}
 for path in sys.argv[1:]:
-    for task, metric, mine, stock, std in CHECK.findall(open(path).read()):
-        rows.setdefault((task, metric), []).append((float(mine), float(stock), float(std)))
-for (task, metric), seeds in rows.items():
+    for task, method, metric, mine, stock, std in CHECK.findall(open(path).read()):
+        rows.setdefault((task, method or "ReprValueDICE", metric), []).append(
+            (float(mine), float(stock), float(std)))
+for (task, method, metric), seeds in rows.items():
     mine, stock, std = (np.array(column) for column in zip(*seeds))
     pooled_std = np.sqrt(np.mean(std ** 2) + np.var(stock))
     per_seed = " / ".join(f"{abs(m - s) / d:.2f}" for m, s, d in seeds)
-    print(f"| {task} | {metric} | {len(seeds)} seeds: {per_seed} | pooled {mine.mean():.3f} "
+    print(f"| {task} | {method} | {metric} | {len(seeds)} seeds: {per_seed} | pooled {mine.mean():.3f} "
           f"vs stock {stock.mean():.3f} ± {pooled_std:.3f}: "
           f"{abs(mine.mean() - stock.mean()) / pooled_std:.2f} std off |")
