@@ -44,6 +44,7 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -264,6 +265,15 @@ def format_table(results: dict[str, dict[str, list[dict[str, float]]]],
     return "\n".join(lines)
 
 
+def trained_runs(results: dict[str, dict[str, list[dict[str, float]]]]
+                 ) -> Iterator[tuple[str, str, list[dict[str, float]]]]:
+    """(method, task, episodes) of every method but the stock controller."""
+    for method, per_task in results.items():
+        if method != "stock":
+            for task, episodes in per_task.items():
+                yield method, task, episodes
+
+
 def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list[str]:
     """The issue's targets (set for ReprValueDICE) checked for every trained method against
     the stock controller, task by task, over all seeds' episodes.
@@ -275,26 +285,23 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
     if "stock" not in results:
         return []
     notes = []
-    for method, per_task in results.items():
-        if method == "stock":
+    for method, task, learned_episodes in trained_runs(results):
+        if not results["stock"].get(task) or not learned_episodes:
             continue
         name = METHODS[method]
-        for task, learned_episodes in per_task.items():
-            if not results["stock"].get(task) or not learned_episodes:
-                continue
-            stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
-            notes.append(f"{task}: {name} falls per episode: {learned['fell']['mean']:.2f} "
-                         "(target 0)")
-            for k in GAIT:
-                gap = abs(learned[k]["mean"] - stock[k]["mean"])
-                notes.append(f"{task}: {name} {LABELS[k]}: |{learned[k]['mean']:.3f} - "
-                             f"{stock[k]['mean']:.3f}| = {gap:.3f} "
-                             f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
-                             f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std)")
-            for k in ("lin_vel_error", "yaw_rate_error"):
-                ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
-                notes.append(f"{task}: {name} {LABELS[k]}: {ratio:.2f}x the stock "
-                             "controller's (target <= 1.5x)")
+        stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
+        notes.append(f"{task}: {name} falls per episode: {learned['fell']['mean']:.2f} "
+                     "(target 0)")
+        for k in GAIT:
+            gap = abs(learned[k]["mean"] - stock[k]["mean"])
+            notes.append(f"{task}: {name} {LABELS[k]}: |{learned[k]['mean']:.3f} - "
+                         f"{stock[k]['mean']:.3f}| = {gap:.3f} "
+                         f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
+                         f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std)")
+        for k in ("lin_vel_error", "yaw_rate_error"):
+            ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
+            notes.append(f"{task}: {name} {LABELS[k]}: {ratio:.2f}x the stock controller's "
+                         "(target <= 1.5x)")
     return notes
 
 
@@ -314,14 +321,11 @@ def falls_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
     """Falls per episode of each trained method, task by task and seed by seed: a mean over
     seeds hides whether one seed falls often or every seed falls sometimes."""
     lines = []
-    for method, per_task in results.items():
-        if method == "stock":
-            continue
-        for task, eps in per_task.items():
-            falls = {seed: np.mean([e["fell"] for e in seed_eps])
-                     for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items()}
-            lines.append(f"{METHODS[method]} {task} falls per episode by seed: " + ", ".join(
-                f"seed {seed} {fall:.2f}" for seed, fall in falls.items()))
+    for method, task, eps in trained_runs(results):
+        falls = {seed: np.mean([e["fell"] for e in seed_eps])
+                 for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items()}
+        lines.append(f"{METHODS[method]} {task} falls per episode by seed: " + ", ".join(
+            f"seed {seed} {fall:.2f}" for seed, fall in falls.items()))
     return lines
 
 
@@ -334,26 +338,23 @@ def gait_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
     if "stock" not in results:
         return []
     lines = []
-    for method, per_task in results.items():
-        if method == "stock":
+    for method, task, eps in trained_runs(results):
+        if not results["stock"].get(task):
             continue
-        for task, eps in per_task.items():
-            if not results["stock"].get(task):
+        stock = split_by_seed(results["stock"][task], seeds["stock"][task])
+        cells = []
+        for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items():
+            if seed not in stock:
                 continue
-            stock = split_by_seed(results["stock"][task], seeds["stock"][task])
-            cells = []
-            for seed, seed_eps in split_by_seed(eps, seeds[method][task]).items():
-                if seed not in stock:
-                    continue
-                offs = []
-                for k in GAIT:
-                    target = np.array([e[k] for e in stock[seed]])
-                    learned = np.mean([e[k] for e in seed_eps])
-                    offs.append(std_off(abs(learned - target.mean()), float(target.std())))
-                cells.append(f"seed {seed} " + " / ".join(offs))
-            if len(cells) > 1:  # one seed's line would repeat the pooled check
-                lines.append(f"{METHODS[method]} {task} gait std off by seed (height / air "
-                             "time / front-foot share): " + ", ".join(cells))
+            offs = []
+            for k in GAIT:
+                target = np.array([e[k] for e in stock[seed]])
+                learned = np.mean([e[k] for e in seed_eps])
+                offs.append(std_off(abs(learned - target.mean()), float(target.std())))
+            cells.append(f"seed {seed} " + " / ".join(offs))
+        if len(cells) > 1:  # one seed's line would repeat the pooled check
+            lines.append(f"{METHODS[method]} {task} gait std off by seed (height / air time / "
+                         "front-foot share): " + ", ".join(cells))
     return lines
 
 
