@@ -100,7 +100,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--aux-episodes", type=int, default=DATA_EPISODES["medium"],
                         help="non-expert episodes per task on 'sim' (default 180: about 3400 s)")
     parser.add_argument("--representation", default=None,
-                        help="a pre-trained representation directory for ReprValueDICE")
+                        help="a pre-trained representation directory for ReprValueDICE; "
+                             "{task} and {seed} in it stand for each run's task and seed, "
+                             "e.g. runs/benchmarks/X-seed{seed}/runs/reprdice-{task}-seed{seed}"
+                             "/representation (default: pre-train inline on the 'sim' data)")
     parser.add_argument("--repr-negatives", choices=("all", "expert"), default="all",
                         help="negatives of ReprValueDICE's inline pre-training (default all: "
                              "with expert negatives the simulator data's positive pairs grew "
@@ -142,7 +145,45 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.tasks, args.seeds, args.steps, args.episodes = ["go2-walk"], [0], 200, 2
         args.expert_episodes, args.aux_episodes, args.max_episode_steps = 2, 4, 100
     args.out = args.out or runs_dir() / "benchmarks" / ("go2-quick" if args.quick else "go2")
+    if args.representation is not None and "reprdice" in args.methods:
+        problem = representation_problem(args)  # before the stock controller's episodes
+        if problem:
+            parser.error(f"--representation: {problem}")
     return args
+
+
+def representation_path(args: argparse.Namespace, task: str, seed: int) -> str | None:
+    """``--representation`` for the run of ``task`` at ``seed``: its placeholders filled in."""
+    if args.representation is None:
+        return None
+    return args.representation.format(task=task, seed=seed)
+
+
+def representation_problem(args: argparse.Namespace) -> str | None:
+    """Why ``--representation`` cannot serve every ReprValueDICE run of this call (the first
+    reason found), or None when it can."""
+    from reprdice import envs
+    from reprdice.algos.representation import Representation
+
+    for task in args.tasks:
+        spec = envs.get_spec(task)
+        for seed in args.seeds:
+            try:
+                path = representation_path(args, task, seed)
+            except (KeyError, IndexError, ValueError) as error:
+                return (f"{args.representation!r} is not a path template ({error}); "
+                        "only {task} and {seed} may stand in braces")
+            try:
+                representation = Representation.load(path)
+            except (FileNotFoundError, ValueError) as error:
+                return str(error)
+            # States carry the absorbing indicator as one more coordinate.
+            expected = (spec.obs_dim + 1, spec.act_dim)
+            found = (representation.nets.obs_dim, representation.nets.act_dim)
+            if found != expected:
+                return (f"{path}: a representation of (obs_dim+1, act_dim) = {found}, "
+                        f"where {task} needs {expected}")
+    return None
 
 
 def _options(base: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
@@ -195,7 +236,7 @@ def run_config(method: str, task: str, seed: int, data: tuple[Path, Path],
         expert_episodes=load_dataset(expert).num_episodes, steps=args.steps, seed=seed,
         expert_dataset=str(expert),
         aux_datasets=(str(auxiliary),) if uses_auxiliary else (),
-        representation=args.representation if uses_auxiliary else None,
+        representation=representation_path(args, task, seed) if uses_auxiliary else None,
         # The benchmark evaluates on its own episodes; the run's own final check is short.
         eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
         checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),

@@ -203,3 +203,53 @@ def test_gait_is_compared_seed_by_seed_with_the_same_seeds_stock_episodes():
     assert module.gait_by_seed(results, seeds) == [
         "ReprValueDICE go2-trot gait std off by seed (height / air time / front-foot share): "
         "seed 0 0.50 / 0.00 / 0.00, seed 1 0.50 / 0.00 / 1.00"]
+
+
+def _save_representation(directory: Path, obs_dim: int, act_dim: int) -> None:
+    import numpy as np
+
+    from reprdice.algos.representation import Representation, RepresentationConfig
+    from reprdice.data.normalizer import Normalizer
+    from reprdice.nets import DynamicsRepresentation
+
+    nets = DynamicsRepresentation(obs_dim, act_dim, 8, (16,))
+    normalizer = Normalizer(np.zeros(obs_dim), np.ones(obs_dim))
+    Representation(nets, normalizer, RepresentationConfig(feature_dim=8, hidden=(16,))).save(
+        directory)
+
+
+def test_a_representation_template_gives_each_seed_its_own_and_is_checked_first(tmp_path,
+                                                                                 capsys):
+    from reprdice import envs
+
+    module = load_benchmark()
+    spec = envs.get_spec("go2-trot")
+    for seed in (0, 1):  # absorbing states: one more coordinate than the task's
+        _save_representation(tmp_path / f"seed{seed}" / "go2-trot", spec.obs_dim + 1,
+                             spec.act_dim)
+    template = str(tmp_path / "seed{seed}" / "{task}")
+    args = module.parse_args(["--tasks", "go2-trot", "--seeds", "0", "1",
+                              "--representation", template])
+    assert [module.representation_path(args, "go2-trot", seed) for seed in (0, 1)] == [
+        str(tmp_path / "seed0" / "go2-trot"), str(tmp_path / "seed1" / "go2-trot")]
+    # A fixed path serves every seed; no path means pre-training inline.
+    fixed = module.parse_args(["--tasks", "go2-trot", "--seeds", "0", "1",
+                               "--representation", str(tmp_path / "seed0" / "go2-trot")])
+    assert module.representation_path(fixed, "go2-trot", 1) == str(tmp_path / "seed0" / "go2-trot")
+    assert module.representation_path(module.parse_args([]), "go2-trot", 0) is None
+
+    # Refused before anything runs: a seed with none, an unknown placeholder, the wrong task.
+    _save_representation(tmp_path / "seed0" / "go2-walk", spec.obs_dim + 5, spec.act_dim)
+    for argv, reason in (
+            (["--tasks", "go2-trot", "--seeds", "0", "2"], "not a representation artifact"),
+            (["--tasks", "go2-trot", "--seeds", "0", "--representation",
+              str(tmp_path / "seed{run}")], "only {task} and {seed}"),
+            (["--tasks", "go2-walk", "--seeds", "0"], "(obs_dim+1, act_dim)")):
+        if "--representation" not in argv:
+            argv = [*argv, "--representation", template]
+        with pytest.raises(SystemExit):
+            module.parse_args(argv)
+        assert reason in capsys.readouterr().err
+    # Only ReprValueDICE reads it: a call without it does not check it.
+    assert module.parse_args(["--tasks", "go2-trot", "--seeds", "2", "--methods", "stock", "bc",
+                              "--representation", template]).representation == template
