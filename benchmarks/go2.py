@@ -174,15 +174,9 @@ def representation_problem(args: argparse.Namespace) -> str | None:
                 return (f"{args.representation!r} is not a path template ({error}); "
                         "only {task} and {seed} may stand in braces")
             try:
-                representation = Representation.load(path)
+                Representation.load(path).check_fits(spec.obs_dim, spec.act_dim, f"{task}, {path}")
             except (FileNotFoundError, ValueError) as error:
                 return str(error)
-            # States carry the absorbing indicator as one more coordinate.
-            expected = (spec.obs_dim + 1, spec.act_dim)
-            found = (representation.nets.obs_dim, representation.nets.act_dim)
-            if found != expected:
-                return (f"{path}: a representation of (obs_dim+1, act_dim) = {found}, "
-                        f"where {task} needs {expected}")
     return None
 
 

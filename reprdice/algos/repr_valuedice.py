@@ -234,11 +234,7 @@ class ReprValueDICE(MinMaxUpdate):
         loaded = None
         if representation is not None:
             loaded = Representation.load(representation, device)
-            expected = (data.obs_dim + 1, data.act_dim)
-            got = (loaded.nets.obs_dim, loaded.nets.act_dim)
-            if got != expected:
-                raise ValueError(f"{representation}: representation of (obs_dim+1, act_dim) = "
-                                 f"{got}, but the data has {expected}")
+            loaded.check_fits(data.obs_dim, data.act_dim, representation)
         return cls(config, data, loaded, seed, device, representation_source=representation)
 
     # ------------------------------------------------------------------ representation

@@ -332,6 +332,14 @@ class Representation:
                           "see RepresentationConfig.negatives)", UserWarning, stacklevel=2)
         return representation
 
+    def check_fits(self, obs_dim: int, act_dim: int, source: str | Path = "") -> None:
+        """Raise ValueError unless phi(s, a) and mu(s') take this task's states and actions."""
+        # States carry the absorbing indicator as one more coordinate.
+        expected, found = (obs_dim + 1, act_dim), (self.nets.obs_dim, self.nets.act_dim)
+        if found != expected:
+            raise ValueError(f"{source}: representation of (obs_dim+1, act_dim) = {found}, "
+                             f"but the data has {expected}")
+
 
 def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
                  device: torch.device | str) -> RepresentationLearner:
