@@ -30,12 +30,21 @@ def add_serve_parser(commands: Any) -> None:
     serve.add_argument("--workers", type=int, default=None, help="jobs running at once (default 1)")
     serve.add_argument("--viewer-port", type=int, default=None,
                        help="port of the viser inspector (default 8081)")
+    serve.add_argument("--executor", choices=("local", "ray"), default=None,
+                       help="run jobs as local processes (default) or on a Ray cluster "
+                            "(needs the 'cluster' extra)")
+    serve.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                       help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: "
+                            "start Ray on this machine); needs a PostgreSQL --db")
 
 
 def run_serve(args: argparse.Namespace) -> None:
     try:
         import uvicorn
 
+        from pydantic import ValidationError
+
+        from app.executors import make_executor
         from app.main import create_app
         from app.settings import Settings
     except ImportError as error:
@@ -43,14 +52,32 @@ def run_serve(args: argparse.Namespace) -> None:
                          f"{error}") from None
     given = {"host": args.host, "port": args.port, "database_url": args.database_url,
              "runs_dir": args.runs_dir, "workers": args.workers,
-             "viewer_port": args.viewer_port}
-    settings = Settings(**{k: v for k, v in given.items() if v is not None})
+             "viewer_port": args.viewer_port, "executor": args.executor,
+             "ray_address": args.ray_address}
+    try:
+        settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    except ValidationError as error:
+        raise ValueError(settings_error(error)) from None
+    try:
+        executor = make_executor(settings)
+    except RuntimeError as error:  # the chosen executor's package is not installed
+        raise ValueError(str(error)) from None
     # The library's own default paths (shipped datasets) follow the server's runs dir.
     os.environ["REPRDICE_RUNS_DIR"] = str(settings.runs_dir.resolve())
     print(f"reprdice dashboard on http://{settings.host}:{settings.port}/ "
-          f"(runs in {settings.runs_dir})", flush=True)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+          f"(runs in {settings.runs_dir}, jobs on {executor.name})", flush=True)
+    uvicorn.run(create_app(settings, executor), host=settings.host, port=settings.port,
                 log_level="warning", access_log=False)
+
+
+def settings_error(error: Any) -> str:
+    """One line from a pydantic ValidationError of the server's settings."""
+    parts = []
+    for item in error.errors():
+        message = str(item["msg"]).removeprefix("Value error, ")
+        field = ".".join(str(part) for part in item["loc"])
+        parts.append(f"{field}: {message}" if field else message)
+    return "; ".join(parts)
 
 
 SERVE = library_cli.CommandExtension("serve", add_serve_parser, run_serve)

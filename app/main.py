@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.api.routes import data, jobs, metrics, system, viewer
 from app.db import make_engine, make_session_factory, migrate
-from app.executors import Executor, LocalProcessExecutor
+from app.executors import Executor, make_executor
 from app.scheduler import Scheduler
 from app.services.cache import JobListCache
 from app.settings import Settings, get_settings
@@ -44,7 +44,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         app.state.sessions = make_session_factory(engine)
         app.state.job_list_cache = JobListCache(app.state.sessions)
         app.state.scheduler = Scheduler(settings, app.state.sessions,
-                                        executor or LocalProcessExecutor())
+                                        executor or make_executor(settings))
         app.state.scheduler.start()
         app.state.viewer = None
         if settings.viewer_enabled:

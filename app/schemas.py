@@ -164,6 +164,7 @@ class HealthOut(BaseModel):
     status: str
     version: str
     database: str
+    executor: str
     workers: int
     queued: int
     running: int

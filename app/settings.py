@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import functools
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -33,6 +34,28 @@ class Settings(BaseSettings):
                                    description="how often the scheduler looks at the queue")
     worker_threads: int = Field(default=1, ge=1,
                                 description="torch/OMP threads of each job process")
+    executor: Literal["local", "ray"] = Field(
+        default="local", description="where job processes run: this machine's process pool, "
+                                     "or a Ray cluster (the 'cluster' extra)")
+    ray_address: str | None = Field(
+        default=None, description="Ray cluster to join ('auto', HOST:PORT, ray://HOST:10001); "
+                                  "default: start Ray on this machine")
+    ray_namespace: str = Field(default="reprdice", min_length=1,
+                               description="Ray namespace of the job actors")
+    ray_cpus_per_job: float = Field(default=1.0, gt=0, description="CPUs Ray reserves per job")
+    ray_gpus_per_job: float = Field(default=0.0, ge=0, description="GPUs Ray reserves per job")
+
+    @model_validator(mode="after")
+    def _cluster_needs_a_shared_database(self) -> "Settings":
+        # Workers on other machines cannot write into this machine's SQLite file.
+        if self.executor == "ray" and self.ray_address and \
+                self.resolved_database_url.startswith("sqlite"):
+            raise ValueError(
+                "database_url: the Ray cluster at ray_address needs a database every node "
+                "reaches; set it (--db, REPRDICE_DATABASE_URL) to PostgreSQL "
+                "(postgresql+psycopg://USER@HOST/DB), or leave ray_address unset to run Ray "
+                "on this machine only")
+        return self
 
     @property
     def resolved_database_url(self) -> str:

@@ -78,7 +78,7 @@ function renderHeader(active) {
       el("a", { href: `/ui/${page}.html`, class: page === active ? "active" : null }, label))),
     health));
   const update = () => api("/api/health").then((h) => {
-    health.textContent = `v${h.version} · ${h.database} · ${h.running} running · ${h.queued} queued · ${h.workers} worker(s)`;
+    health.textContent = `v${h.version} · ${h.database} · jobs on ${h.executor} · ${h.running} running · ${h.queued} queued · ${h.workers} worker(s)`;
   }).catch(() => { health.textContent = "server unreachable"; });
   update();
   setInterval(() => { if (document.visibilityState === "visible") update(); }, 5000);

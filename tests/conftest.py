@@ -75,3 +75,66 @@ def wait_for(predicate: Callable[[], object], timeout_s: float = 120.0,
             return value
         time.sleep(interval_s)
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def postgres_url() -> Iterator[str]:
+    """A throw-away PostgreSQL server (Debian's postgresql package) for this test session,
+    on a free loopback port; its SQLAlchemy URL. PostgreSQL refuses to run as root, so
+    under root the server runs as the package's ``postgres`` user."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    binaries = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"))
+    initdb = shutil.which("initdb") or (str(binaries[-1]) if binaries else None)
+    if initdb is None:
+        pytest.skip("PostgreSQL server binaries not installed (Debian package postgresql)")
+    pg_ctl = str(Path(initdb).with_name("pg_ctl"))
+    as_user: list[str] = []
+    base = Path(tempfile.mkdtemp(prefix="reprdice-pg-"))
+    if os.geteuid() == 0:
+        import pwd
+
+        user = pwd.getpwnam("postgres")
+        os.chown(base, user.pw_uid, user.pw_gid)
+        as_user = ["runuser", "-u", "postgres", "--"]
+    data, port = base / "data", _free_port()
+    run = lambda *argv: subprocess.run([*as_user, *argv], check=True, capture_output=True,
+                                       timeout=120)
+    run(initdb, "-D", str(data), "-A", "trust", "-U", "reprdice", "-E", "UTF8", "--no-sync")
+    # fsync off: a test database need not survive a power cut, and it is much faster.
+    run(pg_ctl, "-D", str(data), "-l", str(base / "server.log"), "-w", "start", "-o",
+        f"-p {port} -k {base} -c listen_addresses=127.0.0.1 -c fsync=off")
+    try:
+        yield f"postgresql+psycopg://reprdice@127.0.0.1:{port}/postgres"
+    finally:
+        run(pg_ctl, "-D", str(data), "-m", "immediate", "-w", "stop")
+        shutil.rmtree(base, ignore_errors=True)
+
+
+@pytest.fixture
+def postgres_database(postgres_url: str) -> Iterator[str]:
+    """A fresh, empty database on the session's PostgreSQL server; its URL."""
+    import uuid
+
+    from sqlalchemy import create_engine, text
+
+    name = f"test_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(postgres_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield f"{postgres_url.rsplit('/', 1)[0]}/{name}"
+    finally:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+        admin.dispose()

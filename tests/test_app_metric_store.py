@@ -11,9 +11,12 @@ from app.models import CHUNK_POINTS, Job
 from app.sink import DatabaseSink
 
 
-@pytest.fixture
-def engine(tmp_path):
-    engine = make_engine(f"sqlite:///{tmp_path / 'm.db'}")
+@pytest.fixture(params=["sqlite", "postgresql"])
+def engine(request, tmp_path):
+    # The same store on the embedded database and on the cluster's (PostgreSQL).
+    url = (f"sqlite:///{tmp_path / 'm.db'}" if request.param == "sqlite"
+           else request.getfixturevalue("postgres_database"))
+    engine = make_engine(url)
     migrate(engine)
     with make_session_factory(engine)() as session:
         for job_id in (1, 2):

@@ -9,7 +9,7 @@ from pathlib import Path
 import reprdice
 
 WEB_STACK = ("fastapi", "starlette", "sqlalchemy", "alembic", "pydantic_settings", "plotly",
-             "viser", "uvicorn", "imageio_ffmpeg")
+             "viser", "uvicorn", "imageio_ffmpeg", "ray", "psycopg")
 # The library never reaches up into the application built on it either.
 UPWARD = WEB_STACK + ("app",)
 LIBRARY = Path(reprdice.__file__).parent

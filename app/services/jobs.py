@@ -42,7 +42,7 @@ def create_job(session: Session, *, settings: Settings, kind: str, config: dict[
     job = Job(kind=kind, config=normalised, name=name or _default_name(kind, normalised),
               tags=list(tags or []), after_id=after_id, parent_id=parent_id,
               status=JobStatus.QUEUED, attempts=0, cancel_requested=False, run_dir="",
-              executor="local", algo=columns["algo"], task=columns["task"],
+              executor=settings.executor, algo=columns["algo"], task=columns["task"],
               seed=columns["seed"], dataset=columns["dataset"],
               total_steps=columns["total_steps"])
     session.add(job)

@@ -22,11 +22,13 @@ router = APIRouter(prefix="/api", tags=["system"])
 
 
 @router.get("/health", response_model=HealthOut)
-def health(session: SessionDep, settings: SettingsDep, viewer: ViewerDep) -> HealthOut:
+def health(session: SessionDep, settings: SettingsDep, viewer: ViewerDep,
+           scheduler: SchedulerDep) -> HealthOut:
     session.execute(text("SELECT 1"))
     counts = jobs.counts(session)
     return HealthOut(status="ok", version=__version__,
-                     database=session.get_bind().dialect.name, workers=settings.workers,
+                     database=session.get_bind().dialect.name,
+                     executor=scheduler.executor.name, workers=settings.workers,
                      queued=counts.get("queued", 0), running=counts.get("running", 0),
                      viewer_port=viewer.port if viewer is not None else None)
 
