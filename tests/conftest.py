@@ -66,6 +66,26 @@ def client(app_settings) -> Iterator:
         yield test_client
 
 
+# A behaviour-cloning job of a few seconds on Hopper (the API tests' workhorse).
+TINY_BC = {"algo": "bc", "task": "hopper", "steps": 200, "log_every": 50,
+           "checkpoint_every": 100, "eval_every": 0, "eval_episodes": 2}
+
+
+def job_of(client, job_id: int) -> dict:
+    """GET /api/jobs/ID through a test client, which must answer 200."""
+    response = client.get(f"/api/jobs/{job_id}")
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def wait_for(predicate: Callable[[], object], timeout_s: float = 120.0,
              interval_s: float = 0.1, what: str = "condition") -> object:
     deadline = time.monotonic() + timeout_s
@@ -77,7 +97,7 @@ def wait_for(predicate: Callable[[], object], timeout_s: float = 120.0,
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
-def _free_port() -> int:
+def free_port() -> int:
     import socket
 
     with socket.socket() as probe:
@@ -107,7 +127,7 @@ def postgres_url() -> Iterator[str]:
         user = pwd.getpwnam("postgres")
         os.chown(base, user.pw_uid, user.pw_gid)
         as_user = ["runuser", "-u", "postgres", "--"]
-    data, port = base / "data", _free_port()
+    data, port = base / "data", free_port()
     run = lambda *argv: subprocess.run([*as_user, *argv], check=True, capture_output=True,
                                        timeout=120)
     run(initdb, "-D", str(data), "-A", "trust", "-U", "reprdice", "-E", "UTF8", "--no-sync")

@@ -3,34 +3,15 @@ processes: submit, run to completion, metrics, artifacts, cancel, retry, errors.
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
-from conftest import wait_for
-
-TINY_BC = {"algo": "bc", "task": "hopper", "steps": 200, "log_every": 50,
-           "checkpoint_every": 100, "eval_every": 0, "eval_episodes": 2}
-
-
-def _job(client, job_id: int) -> dict:
-    response = client.get(f"/api/jobs/{job_id}")
-    assert response.status_code == 200
-    return response.json()
+from conftest import TINY_BC, group_alive, job_of, wait_for
 
 
 def _wait_final(client, job_id: int, timeout_s: float = 180.0) -> dict:
-    return wait_for(lambda: (j := _job(client, job_id))["status"] in
+    return wait_for(lambda: (j := job_of(client, job_id))["status"] in
                     ("succeeded", "failed", "cancelled") and j,
                     timeout_s=timeout_s, what=f"job {job_id} to end")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.killpg(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_submit_run_metrics_and_artifacts(client, tiny_expert_dataset):
@@ -73,24 +54,24 @@ def test_cancel_kills_the_process_group_and_retry_resumes(client, tiny_expert_da
     config = {**TINY_BC, "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000,
               "log_every": 100, "checkpoint_every": 100}
     job_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
-    running = wait_for(lambda: (j := _job(client, job_id))["progress_step"] and j,
+    running = wait_for(lambda: (j := job_of(client, job_id))["progress_step"] and j,
                        what="first metrics")
     assert running["status"] == "running"
     from app.models import Job
 
     with client.app.state.sessions() as session:
         pgid = int(session.get(Job, job_id).handle)
-    assert _alive(pgid)
+    assert group_alive(pgid)
     cancelled = client.post(f"/api/jobs/{job_id}/cancel").json()
     assert cancelled["status"] == "cancelled"
-    assert not _alive(pgid)
+    assert not group_alive(pgid)
     steps_before = client.get(f"/api/jobs/{job_id}/metrics",
                               params={"keys": ["bc/loss"]}).json()["series"][0]["steps"]
     assert steps_before
 
     retried = client.post(f"/api/jobs/{job_id}/retry").json()
     assert retried["status"] == "queued"
-    wait_for(lambda: _job(client, job_id)["attempts"] == 2 and _job(client, job_id)["progress_step"],
+    wait_for(lambda: job_of(client, job_id)["attempts"] == 2 and job_of(client, job_id)["progress_step"],
              what="retried job to log")
     client.post(f"/api/jobs/{job_id}/cancel")
     log = client.get(f"/api/jobs/{job_id}/logs").json()["text"]
@@ -102,7 +83,7 @@ def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_
               "log_every": 100, "checkpoint_every": 100,
               "set": ["feature_dim=16", "hidden=32,32", "batch_size=32"]}
     job_id = client.post("/api/jobs", json={"kind": "pretrain", "config": config}).json()["id"]
-    wait_for(lambda: (_job(client, job_id)["progress_step"] or 0) >= 300,
+    wait_for(lambda: (job_of(client, job_id)["progress_step"] or 0) >= 300,
              what="pre-training past its first checkpoints")
     client.post(f"/api/jobs/{job_id}/cancel")
     assert client.post(f"/api/jobs/{job_id}/retry").json()["status"] == "queued"
@@ -143,7 +124,7 @@ def test_an_imitation_job_shows_and_resumes_its_inline_pretraining(client, tiny_
         return series[0]["steps"] if series else []
     wait_for(lambda: len(pretraining_steps()) >= 3, what="the inline pre-training's curve")
     # Its points are the job's, but its updates are not the job's progress (imitation's).
-    assert not _job(client, job_id)["progress_step"]
+    assert not job_of(client, job_id)["progress_step"]
     client.post(f"/api/jobs/{job_id}/cancel")
     assert client.post(f"/api/jobs/{job_id}/retry").json()["status"] == "queued"
     wait_for(lambda: "resuming the inline pre-training" in

@@ -16,33 +16,16 @@ from pathlib import Path
 
 import pytest
 
-from conftest import _free_port, wait_for
+from conftest import TINY_BC, free_port, group_alive, job_of, wait_for
 
 pytest.importorskip("ray", reason="the Ray executor needs the 'cluster' extra")
-
-TINY_BC = {"algo": "bc", "task": "hopper", "steps": 200, "log_every": 50,
-           "checkpoint_every": 100, "eval_every": 0, "eval_episodes": 2}
-
-
-def _job(client, job_id: int) -> dict:
-    response = client.get(f"/api/jobs/{job_id}")
-    assert response.status_code == 200
-    return response.json()
-
-
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[str]:
     """The address of a one-node Ray cluster (2 CPUs) that lives as long as this module."""
     ray = pytest.importorskip("ray")
-    temp_dir, port = Path(tempfile.mkdtemp(prefix="reprdice-ray-")), _free_port()
+    temp_dir, port = Path(tempfile.mkdtemp(prefix="reprdice-ray-")), free_port()
     log = open(temp_dir / "head.log", "wb")
     head = subprocess.Popen(
         [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
@@ -91,7 +74,7 @@ def test_jobs_run_cancel_and_resume_on_ray_with_postgresql(cluster_client, tiny_
                    "log_every": 100, "checkpoint_every": 100}
     long_id = client.post("/api/jobs", json={"kind": "imitate", "config": long_config}).json()["id"]
 
-    done = wait_for(lambda: (j := _job(client, done_id))["status"] in
+    done = wait_for(lambda: (j := job_of(client, done_id))["status"] in
                     ("succeeded", "failed", "cancelled") and j, timeout_s=180, what="the short job")
     log = client.get(f"/api/jobs/{done_id}/logs").json()["text"]
     assert done["status"] == "succeeded", (done["error"], log[-3000:])
@@ -100,7 +83,7 @@ def test_jobs_run_cancel_and_resume_on_ray_with_postgresql(cluster_client, tiny_
                          params={"keys": ["bc/loss"]}).json()["series"]
     assert loss["steps"] == [50, 100, 150, 200]  # written by the worker into PostgreSQL
 
-    running = wait_for(lambda: (j := _job(client, long_id))["progress_step"] and j,
+    running = wait_for(lambda: (j := job_of(client, long_id))["progress_step"] and j,
                        timeout_s=180, what="the long job's first metrics")
     assert running["status"] == "running"
     from app.models import Job
@@ -109,15 +92,15 @@ def test_jobs_run_cancel_and_resume_on_ray_with_postgresql(cluster_client, tiny_
         handle = session.get(Job, long_id).handle
     executor = client.app.state.scheduler.executor
     worker = executor.node_of(handle)
-    assert worker is not None and worker["node_id"] and _group_alive(worker["pid"])
+    assert worker is not None and worker["node_id"] and group_alive(worker["pid"])
     assert client.post(f"/api/jobs/{long_id}/cancel").json()["status"] == "cancelled"
-    assert not _group_alive(worker["pid"])
+    assert not group_alive(worker["pid"])
     assert executor.node_of(handle) is None  # the job's actor is gone with it
     steps_before = client.get(f"/api/jobs/{long_id}/metrics",
                               params={"keys": ["bc/loss"]}).json()["series"][0]["steps"]
 
     assert client.post(f"/api/jobs/{long_id}/retry").json()["status"] == "queued"
-    wait_for(lambda: (j := _job(client, long_id))["attempts"] == 2 and
+    wait_for(lambda: (j := job_of(client, long_id))["attempts"] == 2 and
              (j["progress_step"] or 0) > steps_before[-1], timeout_s=180,
              what="the retried job to go on past its checkpoint")
     client.post(f"/api/jobs/{long_id}/cancel")
@@ -171,7 +154,7 @@ def test_a_job_outlives_a_crashed_server_and_the_next_server_follows_it(
         tmp_path, postgres_database, ray_cluster, tiny_expert_dataset):
     import httpx
 
-    port = _free_port()
+    port = free_port()
     base = f"http://127.0.0.1:{port}/api"
     first = _serve(tmp_path / "runs", postgres_database, ray_cluster, port)
     try:
