@@ -2,6 +2,7 @@
 
     python benchmarks/server.py            # the full run (a few minutes on 2 cores)
     python benchmarks/server.py --quick    # smaller sizes, for a smoke test
+    python benchmarks/server.py --db postgresql+psycopg://USER@HOST/DB   # the cluster's store
 
 Measures, each beside a plain-SQLite baseline (WAL, one narrow row per point):
   * ingest: metric points/s written the way job processes write them (DatabaseSink
@@ -11,7 +12,9 @@ Measures, each beside a plain-SQLite baseline (WAL, one narrow row per point):
   * GET /api/jobs latency under 50 concurrent keep-alive clients on loopback (bounded
     request count), p50/p99 and non-2xx count;
   * bytes per stored point.
-Everything runs on 127.0.0.1 in a temporary directory and stops by itself.
+Everything runs on 127.0.0.1 in a temporary directory and stops by itself. With ``--db`` the
+store (and the server) use that database instead of the embedded SQLite, which must be
+empty: a PostgreSQL database made for the run. The baseline stays raw SQLite.
 """
 
 from __future__ import annotations
@@ -214,11 +217,11 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def start_server(runs_dir: Path) -> tuple[subprocess.Popen, int]:
+def start_server(runs_dir: Path, url: str) -> tuple[subprocess.Popen, int]:
     port = free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--runs-dir",
-         str(runs_dir), "--viewer-port", str(free_port())],
+         str(runs_dir), "--db", url, "--viewer-port", str(free_port())],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         env={**os.environ, "OMP_NUM_THREADS": "1", "REPRDICE_VIEWER_ENABLED": "0"})
     deadline = time.monotonic() + 60
@@ -243,12 +246,47 @@ def dbstat_bytes(path: Path, table_prefix: str) -> int:
         connection.close()
 
 
+def store_bytes(url: str, db_path: Path) -> int:
+    """On-disk size of the metric store's table (and its indexes and TOAST, on PostgreSQL)."""
+    if url.startswith("sqlite"):
+        return dbstat_bytes(db_path, "metric_chunks")
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url, isolation_level="AUTOCOMMIT")
+    try:
+        with engine.connect() as connection:
+            connection.execute(text("VACUUM FULL metric_chunks"))
+            return int(connection.execute(
+                text("SELECT pg_total_relation_size('metric_chunks')")).scalar_one())
+    finally:
+        engine.dispose()
+
+
+def check_empty(url: str) -> None:
+    from sqlalchemy import create_engine, inspect
+
+    engine = create_engine(url)
+    try:
+        tables = inspect(engine).get_table_names()
+    except Exception as error:  # noqa: BLE001 - any driver error: the URL is unusable
+        raise SystemExit(f"--db: cannot connect: {error}") from None
+    finally:
+        engine.dispose()
+    if tables:
+        raise SystemExit(f"--db: the database must be empty (it has {', '.join(sorted(tables))})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
     parser.add_argument("--jobs", type=int, default=1000,
                         help="jobs in the table while GET /api/jobs?limit=100 is loaded (default 1000)")
+    parser.add_argument("--db", default=None, metavar="URL",
+                        help="an empty database for the store and the server (e.g. PostgreSQL); "
+                             "default: SQLite in the temporary directory")
     options = parser.parse_args()
+    if options.db:
+        check_empty(options.db)
     steps = 4_000 if options.quick else 40_000
     curve_points = 10_000 if options.quick else 100_000
     clients, per_client = 50, (4 if options.quick else 40)
@@ -259,7 +297,10 @@ def main() -> None:
         runs_dir = root / "runs"
         runs_dir.mkdir()
         db_path = runs_dir / "reprdice.db"
-        url = f"sqlite:///{db_path}"
+        # The jobs-list baseline queries a jobs table in SQLite, the store's own when it is
+        # SQLite, else a copy of the same rows.
+        sqlite_url = f"sqlite:///{db_path}"
+        url = options.db or sqlite_url
         raw_path = root / "raw.db"
         raw_connect(raw_path).close()
         job_ids = make_jobs(url, 5)
@@ -276,7 +317,7 @@ def main() -> None:
                          f"{base:,.0f}", f"{ours / base:.2f}"))
 
         points_stored = 5 * steps * len(KEYS)  # 1 + 4 writers
-        ours_bytes = dbstat_bytes(db_path, "metric_chunks") / points_stored
+        ours_bytes = store_bytes(url, db_path) / points_stored
         base_bytes = (dbstat_bytes(raw_path, "points") + dbstat_bytes(raw_path, "ix_points")) / points_stored
         rows.append(("bytes per stored point", f"{ours_bytes:.1f}", f"{base_bytes:.1f}",
                      f"{ours_bytes / base_bytes:.2f}"))
@@ -304,7 +345,7 @@ def main() -> None:
         raw.close()
         engine.dispose()
 
-        process, port = start_server(runs_dir)
+        process, port = start_server(runs_dir, url)
         try:
             query = "&".join(f"ids={i}" for i in curve_jobs)
             http_url = f"http://127.0.0.1:{port}/api/metrics?{query}&keys=curve&max_points=1000"
@@ -320,6 +361,8 @@ def main() -> None:
 
             # A realistic table: the list pages through many finished jobs, not just the 25 above.
             make_jobs(url, max(0, options.jobs - len(job_ids) - len(curve_jobs)))
+            if url != sqlite_url:
+                make_jobs(sqlite_url, options.jobs)
             asyncio.run(load(port, "/api/jobs?limit=100", 5, 5))  # warm-up
             latencies, failures = asyncio.run(load(port, "/api/jobs?limit=100", clients, per_client))
         finally:
@@ -333,6 +376,8 @@ def main() -> None:
         rows.append((f"GET /api/jobs non-2xx of {len(latencies)}", str(len(failures)), "-", "-"))
 
     width = max(len(r[0]) for r in rows)
+    dialect = url.split(":", 1)[0].split("+", 1)[0]
+    print(f"\nstore: reprdice on {dialect}")
     print(f"\n{'measure':{width}s}  {'reprdice':>12s}  {'raw SQLite':>12s}  {'ratio':>7s}")
     print("-" * (width + 37))
     for name, ours, base, ratio in rows:
