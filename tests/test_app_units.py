@@ -1,5 +1,5 @@
 """Small pieces of the app: configs back to CLI options, feature sources and PCA, the
-job-list cache, server-sent events, kinds the installed CLI lacks."""
+job-list cache, server-sent events, kinds the installed CLI lacks, a missing cluster extra."""
 
 from __future__ import annotations
 
@@ -156,3 +156,15 @@ def test_a_runs_own_inline_representation_is_its_feature_source(tmp_path):
     run["representation"] = "/elsewhere/rep"  # an artifact the run reused comes first
     (tmp_path / "config.json").write_text(json.dumps({"run": run}))
     assert _data_sources(str(tmp_path))[2] == "/elsewhere/rep"
+
+
+def test_serve_on_ray_without_ray_installed_says_what_to_install(monkeypatch, tmp_path, capsys):
+    import sys
+
+    from app.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    assert main(["serve", "--runs-dir", str(tmp_path), "--executor", "ray"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "pip install 'reprdice[cluster]'" in error and "\n" not in error
+    assert not (tmp_path / "reprdice.db").exists()
