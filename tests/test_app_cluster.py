@@ -21,22 +21,26 @@ from conftest import TINY_BC, free_port, group_alive, job_of, wait_for
 pytest.importorskip("ray", reason="the Ray executor needs the 'cluster' extra")
 
 
+def _benchmark(name: str):
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.fixture(scope="module")
-def ray_cluster() -> Iterator[str]:
-    """The address of a one-node Ray cluster (2 CPUs) that lives as long as this module."""
+def ray_cluster(tmp_path_factory) -> Iterator[str]:
+    """The address of a one-node Ray cluster (2 CPUs) that lives as long as this module,
+    started as the executor benchmark starts its own."""
     ray = pytest.importorskip("ray")
-    temp_dir, port = Path(tempfile.mkdtemp(prefix="reprdice-ray-")), free_port()
-    log = open(temp_dir / "head.log", "wb")
-    head = subprocess.Popen(
-        [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
-         "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
-         "--temp-dir", str(temp_dir), "--block"],
-        stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    # Ray's socket paths must stay short: a directory of its own under /tmp.
+    temp_dir = Path(tempfile.mkdtemp(prefix="reprdice-ray-"))
+    head, address = _benchmark("executors").start_ray_head(temp_dir)
     try:
-        wait_for(lambda: b"Ray runtime started" in (temp_dir / "head.log").read_bytes() or
-                 head.poll() is not None, timeout_s=120, what="the Ray head")
-        assert head.poll() is None, (temp_dir / "head.log").read_text()[-2000:]
-        yield f"127.0.0.1:{port}"
+        yield address
     finally:
         if ray.is_initialized():
             ray.shutdown()
@@ -44,7 +48,6 @@ def ray_cluster() -> Iterator[str]:
         # cluster needs no graceful stop (SIGTERM alone takes the head 35 s here).
         os.killpg(head.pid, signal.SIGKILL)
         head.wait(timeout=60)
-        log.close()
 
 
 @pytest.fixture
