@@ -34,7 +34,7 @@ def add_serve_parser(commands: Any) -> None:
                        help="run jobs as local processes (default) or on a Ray cluster "
                             "(needs the 'cluster' extra)")
     serve.add_argument("--ray-address", default=None, metavar="ADDRESS",
-                       help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: "
+                       help="Ray cluster to join: its head's HOST:PORT, or auto (default: "
                             "start Ray on this machine); needs a PostgreSQL --db")
 
 

@@ -38,8 +38,8 @@ class Settings(BaseSettings):
         default="local", description="where job processes run: this machine's process pool, "
                                      "or a Ray cluster (the 'cluster' extra)")
     ray_address: str | None = Field(
-        default=None, description="Ray cluster to join ('auto', HOST:PORT, ray://HOST:10001); "
-                                  "default: start Ray on this machine")
+        default=None, description="Ray cluster to join: its head's HOST:PORT, or 'auto' "
+                                  "on a node of it; default: start Ray on this machine")
     ray_namespace: str = Field(default="reprdice", min_length=1,
                                description="Ray namespace of the job actors")
     ray_cpus_per_job: float = Field(default=1.0, gt=0, description="CPUs Ray reserves per job")

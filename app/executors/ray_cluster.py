@@ -2,8 +2,8 @@
 started it, on whichever node has the CPUs (and GPUs) the job asks for.
 
 The actor is named (``reprdice-job-<id>-<token>`` in the executor's namespace) and the name
-is the job's handle, so a restarted server finds the jobs still running on an external
-cluster by name. The actor only starts the worker command, reports its exit code and ends
+is the job's handle, so after a crash the next server finds the jobs still running on an
+external cluster by name (a clean shutdown cancels them, as the local pool does). The actor only starts the worker command, reports its exit code and ends
 its process group on cancel; the worker itself talks to the database and writes into the
 runs directory as a local job does. On a cluster of several machines both must therefore be
 shared: PostgreSQL for the database (:class:`app.settings.Settings` refuses SQLite with a
@@ -67,9 +67,9 @@ class RayExecutor:
                  cpus_per_job: float = 1.0, gpus_per_job: float = 0.0,
                  kill_grace_s: float = 5.0, local_cpus: int | None = None,
                  start_timeout_s: float = 120.0) -> None:
-        """``address``: an existing cluster ("auto", "HOST:PORT" or "ray://HOST:10001"), or
-        None to start Ray on this machine (with ``local_cpus`` CPUs, default all). A job
-        that no node can take within ``start_timeout_s`` fails to start."""
+        """``address``: an existing cluster (its head's "HOST:PORT", or "auto" on one of
+        its nodes), or None to start Ray on this machine (with ``local_cpus`` CPUs, default
+        all). A job that no node can take within ``start_timeout_s`` fails to start."""
         self._ray = _import_ray()
         self.address, self.namespace = address, namespace
         self.cpus_per_job, self.gpus_per_job = cpus_per_job, gpus_per_job
