@@ -17,6 +17,7 @@ server; the database may then stay SQLite.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import uuid
@@ -46,6 +47,10 @@ class _JobProcess:
                  cwd: str | None) -> None:
         if argv and argv[0] == THIS_NODES_PYTHON:
             argv = [sys.executable, *argv[1:]]
+        # The server's working directory, where this node has it (a shared checkout or the
+        # image's): relative paths in a job's config then mean what they do locally.
+        if cwd is not None and not os.path.isdir(cwd):
+            cwd = None
         self.process = start_worker(argv, Path(log_path), env, cwd)
 
     def node(self) -> dict[str, Any]:
@@ -116,7 +121,7 @@ class RayExecutor:
             name=handle, namespace=self.namespace, lifetime="detached",
             num_cpus=self.cpus_per_job, num_gpus=self.gpus_per_job,
             max_restarts=0).remote(argv, str(spec.log_path), spec.env,
-                                   str(spec.cwd) if spec.cwd else None)
+                                   str(spec.cwd or Path.cwd()))
         try:
             # Returns once a node had the resources and the worker process exists.
             ray.get(actor.node.remote(), timeout=self.start_timeout_s)
