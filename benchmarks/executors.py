@@ -53,7 +53,8 @@ def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str]:
     head = subprocess.Popen(
         [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
          "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
-         "--temp-dir", str(temp_dir), "--block"],
+         # Jobs pass no objects through Ray: a small store, whatever /dev/shm holds.
+         "--object-store-memory", str(100 * 1024 ** 2), "--temp-dir", str(temp_dir), "--block"],
         stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 120
     while b"Ray runtime started" not in log.read_bytes():
