@@ -14,7 +14,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import session_scope
-from app.executors import UNKNOWN_EXIT, Executor, LaunchSpec
+from app.executors import NEVER_STARTED, UNKNOWN_EXIT, Executor, LaunchSpec
 from app.models import Job, JobStatus, utcnow
 from app.settings import Settings
 
@@ -93,6 +93,9 @@ class Scheduler:
                 code = self.executor.poll(job.handle) if job.handle else -1
                 if code is None:
                     still_running += 1
+                elif code == NEVER_STARTED and not job.cancel_requested:
+                    reason = self.executor.failure(job.handle) or "see the log"
+                    self._end(job, JobStatus.FAILED, code=code, error=f"could not start: {reason}")
                 else:
                     session.refresh(job)  # the worker may have written its error or result
                     self._finish(job, code)

@@ -44,6 +44,9 @@ class Settings(BaseSettings):
                                description="Ray namespace of the job actors")
     ray_cpus_per_job: float = Field(default=1.0, gt=0, description="CPUs Ray reserves per job")
     ray_gpus_per_job: float = Field(default=0.0, ge=0, description="GPUs Ray reserves per job")
+    ray_start_timeout_s: float = Field(
+        default=600.0, gt=0, description="how long a job may wait for a Ray node with room "
+                                         "(an autoscaler adding one) before it fails")
 
     @model_validator(mode="after")
     def _cluster_needs_a_shared_database(self) -> "Settings":

@@ -8,11 +8,13 @@ Ray cluster, against the local process pool in the same run.
 Each executor runs the same jobs, one at a time: a worker command that is a bare Python
 interpreter printing one line, so what is measured is the executor, not the work. Per job:
 
-  * start: the ``start`` call, until the worker process exists;
+  * start: the ``start`` call (Ray's returns once it has the request; the worker starts
+    after it);
   * start to end seen: from ``start`` until ``poll`` first returns the exit code (polled
     every 10 ms; the scheduler polls every 250 ms by default);
   * poll: one ``poll`` of a running job (the scheduler's steady cost per job and tick);
   * cancel: ``cancel`` of a running job, until its process group is gone.
+Poll and cancel are measured once the worker has printed that it runs.
 
 It prints the median and the 90th percentile of each, and Ray's median over the local one.
 """
@@ -66,7 +68,7 @@ def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str]:
 
 def measure(executor, root: Path, jobs: int) -> dict[str, list[float]]:
     quick = [sys.executable, "-c", "print('done')"]
-    sleeper = [sys.executable, "-c", "import time; time.sleep(60)"]
+    sleeper = [sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"]
     times: dict[str, list[float]] = {"start": [], "start to end seen": [], "poll": [],
                                      "cancel": []}
     for i in range(jobs):
@@ -81,6 +83,9 @@ def measure(executor, root: Path, jobs: int) -> dict[str, list[float]]:
         spec = LaunchSpec(job_id=jobs + i, argv=sleeper,
                           log_path=root / executor.name / f"s{i}.log")
         handle = executor.start(spec)
+        # Poll and cancel a worker that runs, not one still waiting for its node.
+        while not (spec.log_path.exists() and b"up" in spec.log_path.read_bytes()):
+            time.sleep(0.01)
         began = time.perf_counter()
         assert executor.poll(handle) is None
         times["poll"].append(time.perf_counter() - began)

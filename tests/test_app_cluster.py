@@ -114,6 +114,42 @@ def test_jobs_run_cancel_and_resume_on_ray_with_postgresql(cluster_client, tiny_
     assert steps_after == sorted(set(steps_after))  # the resumed run wrote no step twice
 
 
+def test_a_job_no_node_can_take_waits_then_fails_saying_why(tmp_path, postgres_database,
+                                                            ray_cluster, tiny_expert_dataset):
+    from fastapi.testclient import TestClient
+
+    from app.executors.ray_cluster import RayExecutor
+    from app.main import create_app
+    from app.settings import Settings
+
+    settings = Settings(runs_dir=tmp_path / "runs", database_url=postgres_database,
+                        executor="ray", ray_address=ray_cluster, workers=2,
+                        viewer_enabled=False, poll_interval_s=0.05)
+    # The cluster has 2 CPUs; these jobs ask for 3, so no node can ever take them.
+    executor = RayExecutor(address=ray_cluster, cpus_per_job=3, start_timeout_s=3)
+    with TestClient(create_app(settings, executor)) as client:
+        config = {**TINY_BC, "expert_dataset": str(tiny_expert_dataset)}
+        waiting_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
+        cancelled_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
+        # Both are handed to Ray at once: starting one does not hold up the queue.
+        wait_for(lambda: job_of(client, cancelled_id)["status"] == "running", timeout_s=5,
+                 interval_s=0.02, what="the second job to be handed to Ray")
+        assert job_of(client, waiting_id)["status"] == "running"
+        assert client.post(f"/api/jobs/{cancelled_id}/cancel").json()["status"] == "cancelled"
+
+        failed = wait_for(lambda: (j := job_of(client, waiting_id))["status"] != "running" and j,
+                          timeout_s=30, what="the waiting job to give up")
+        assert failed["status"] == "failed" and failed["progress_step"] is None
+        assert failed["error"] == "could not start: no Ray node had 3 CPUs and 0 GPUs free for 3 s"
+        log = client.get(f"/api/jobs/{waiting_id}/logs").json()["text"]
+        assert "could not start on Ray: no Ray node had 3 CPUs" in log
+        assert job_of(client, cancelled_id)["status"] == "cancelled"
+    import ray
+
+    named = ray.util.list_named_actors(all_namespaces=True)
+    assert not [a for a in named if a["namespace"] == "reprdice"]  # neither actor is left
+
+
 def test_a_cluster_address_with_the_embedded_database_is_refused(tmp_path, capsys):
     from pydantic import ValidationError
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from app.executors.base import UNKNOWN_EXIT, Executor, LaunchSpec
+from app.executors.base import NEVER_STARTED, UNKNOWN_EXIT, Executor, LaunchSpec
 from app.executors.local import LocalProcessExecutor
 
 if TYPE_CHECKING:
     from app.settings import Settings
 
-__all__ = ["UNKNOWN_EXIT", "Executor", "LaunchSpec", "LocalProcessExecutor", "make_executor"]
+__all__ = ["NEVER_STARTED", "UNKNOWN_EXIT", "Executor", "LaunchSpec", "LocalProcessExecutor", "make_executor"]
 
 
 def make_executor(settings: Settings) -> Executor:
@@ -22,5 +22,6 @@ def make_executor(settings: Settings) -> Executor:
 
         return RayExecutor(address=settings.ray_address, namespace=settings.ray_namespace,
                            cpus_per_job=settings.ray_cpus_per_job,
-                           gpus_per_job=settings.ray_gpus_per_job)
+                           gpus_per_job=settings.ray_gpus_per_job,
+                           start_timeout_s=settings.ray_start_timeout_s)
     return LocalProcessExecutor()

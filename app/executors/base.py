@@ -10,6 +10,9 @@ from typing import Protocol
 # Exit code for a job whose process is gone but whose end this executor did not see (it was
 # started by an earlier server): success is then read off what the worker recorded.
 UNKNOWN_EXIT = -255
+# Exit code for a job the executor gave up starting (a cluster that never found room for it);
+# ``Executor.failure`` says why.
+NEVER_STARTED = -254
 
 
 @dataclass(frozen=True)
@@ -29,11 +32,16 @@ class Executor(Protocol):
     """Stored on the job row, so a restarted server knows who ran it."""
 
     def start(self, spec: LaunchSpec) -> str:
-        """Start the job; returns a handle that :meth:`poll` and :meth:`cancel` accept."""
+        """Start the job, or queue it where the executor has a queue of its own; returns a
+        handle that :meth:`poll` and :meth:`cancel` accept."""
         ...
 
     def poll(self, handle: str) -> int | None:
-        """The exit code once the job has ended, None while it runs."""
+        """The exit code once the job has ended, None while it runs (or waits to)."""
+        ...
+
+    def failure(self, handle: str) -> str | None:
+        """Why the job never started, once :meth:`poll` has returned NEVER_STARTED."""
         ...
 
     def cancel(self, handle: str) -> None:

@@ -36,6 +36,9 @@ class LocalProcessExecutor:
                 self._processes.pop(handle, None)
         return code
 
+    def failure(self, handle: str) -> str | None:
+        return None  # a local start either works or raises OSError at once
+
     def cancel(self, handle: str) -> None:
         with self._lock:
             process = self._processes.get(handle)

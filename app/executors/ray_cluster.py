@@ -20,11 +20,13 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.executors.base import UNKNOWN_EXIT, LaunchSpec
+from app.executors.base import NEVER_STARTED, UNKNOWN_EXIT, LaunchSpec
 from app.executors.process_group import end_group, start_worker
 
 # argv[0] of a launch spec that names the server's own interpreter is replaced by this
@@ -65,22 +67,35 @@ class _JobProcess:
         return end_group(self.process.pid, grace_s, self.process)
 
 
+@dataclass(frozen=True)
+class _Pending:
+    """A job whose actor Ray has not placed on a node yet."""
+    actor: Any
+    started: Any
+    """ObjectRef of the actor's first answer: ready once its worker process exists."""
+    since: float
+    log_path: Path
+
+
 class RayExecutor:
     name = "ray"
 
     def __init__(self, address: str | None = None, namespace: str = "reprdice",
                  cpus_per_job: float = 1.0, gpus_per_job: float = 0.0,
                  kill_grace_s: float = 5.0, local_cpus: int | None = None,
-                 start_timeout_s: float = 120.0) -> None:
+                 start_timeout_s: float = 600.0) -> None:
         """``address``: an existing cluster (its head's "HOST:PORT", or "auto" on one of
         its nodes), or None to start Ray on this machine (with ``local_cpus`` CPUs, default
-        all). A job that no node can take within ``start_timeout_s`` fails to start."""
+        all). A job that no node takes within ``start_timeout_s`` fails, never started."""
         self._ray = _import_ray()
         self.address, self.namespace = address, namespace
         self.cpus_per_job, self.gpus_per_job = cpus_per_job, gpus_per_job
         self.kill_grace_s, self.local_cpus = kill_grace_s, local_cpus
         self.start_timeout_s = start_timeout_s
-        self._started: set[str] = set()
+        self._actors: dict[str, Any] = {}
+        """The jobs this executor started and has not seen end, by handle."""
+        self._pending: dict[str, _Pending] = {}
+        self._failures: dict[str, str] = {}
         self._lock = threading.Lock()
         self._connect()
         self._actor_class = self._ray.remote(_JobProcess)
@@ -106,13 +121,18 @@ class RayExecutor:
                                f"cluster: {error}") from error
 
     def _actor(self, handle: str) -> Any | None:
+        with self._lock:
+            actor = self._actors.get(handle)
+        if actor is not None:  # one of this executor's own: no lookup by name
+            return actor
         try:
             return self._ray.get_actor(handle, namespace=self.namespace)
         except ValueError:  # no such actor: it ended, or its node or cluster went away
             return None
 
     def start(self, spec: LaunchSpec) -> str:
-        ray = self._ray
+        """Ask Ray for the job's actor and return at once: the job then waits in Ray's own
+        queue (an autoscaler may be adding a node) while the scheduler goes on."""
         argv = list(spec.argv)
         if argv and argv[0] == sys.executable:
             argv[0] = THIS_NODES_PYTHON
@@ -122,35 +142,74 @@ class RayExecutor:
             num_cpus=self.cpus_per_job, num_gpus=self.gpus_per_job,
             max_restarts=0).remote(argv, str(spec.log_path), spec.env,
                                    str(spec.cwd or Path.cwd()))
-        try:
-            # Returns once a node had the resources and the worker process exists.
-            ray.get(actor.node.remote(), timeout=self.start_timeout_s)
-        except ray.exceptions.GetTimeoutError:
-            ray.kill(actor)
-            raise OSError(f"no Ray node had {self.cpus_per_job:g} CPUs and "
-                          f"{self.gpus_per_job:g} GPUs free for "
-                          f"{self.start_timeout_s:g} s") from None
-        except ray.exceptions.RayError as error:  # the worker command could not start
-            ray.kill(actor)
-            raise OSError(f"Ray could not start the job: {error}") from error
         with self._lock:
-            self._started.add(handle)
+            self._actors[handle] = actor
+            self._pending[handle] = _Pending(actor, actor.node.remote(), time.monotonic(),
+                                             spec.log_path)
         return handle
 
+    def _start_state(self, handle: str) -> str:
+        """"started" once the job's worker exists (or the job is not this executor's to
+        start), "waiting" while it waits for a node, "given up" once this executor stopped
+        waiting (``failure`` says why)."""
+        with self._lock:
+            pending = self._pending.get(handle)
+        if pending is None:
+            return "started"
+        ray = self._ray
+        ready, _ = ray.wait([pending.started], timeout=0)
+        if not ready:
+            if time.monotonic() - pending.since < self.start_timeout_s:
+                return "waiting"
+            reason = (f"no Ray node had {self.cpus_per_job:g} CPUs and {self.gpus_per_job:g} "
+                      f"GPUs free for {self.start_timeout_s:g} s")
+        else:
+            try:
+                ray.get(pending.started)
+                with self._lock:
+                    self._pending.pop(handle, None)
+                return "started"
+            except ray.exceptions.RayError as error:  # e.g. the worker command failed
+                reason = f"Ray could not start the worker: {str(error).strip().splitlines()[-1]}"
+        self._release(handle, pending.actor)
+        with self._lock:
+            self._pending.pop(handle, None)
+            self._failures[handle] = reason
+        # The job's log is where its reader looks first.
+        pending.log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(pending.log_path, "a") as log:
+            log.write(f"reprdice: could not start on Ray: {reason}\n")
+        return "given up"
+
     def poll(self, handle: str) -> int | None:
+        state = self._start_state(handle)
+        if state != "started":
+            return None if state == "waiting" else NEVER_STARTED
         actor = self._actor(handle)
         if actor is None:
             return UNKNOWN_EXIT
         ray = self._ray
         try:
-            code = ray.get(actor.poll.remote())
+            # A job of an earlier server may still wait for a node: then this times out.
+            code = ray.get(actor.poll.remote(), timeout=2)
+        except ray.exceptions.GetTimeoutError:
+            return None
         except ray.exceptions.RayActorError:
             return UNKNOWN_EXIT
         if code is not None:
             self._release(handle, actor)
         return code
 
+    def failure(self, handle: str) -> str | None:
+        with self._lock:
+            return self._failures.pop(handle, None)
+
     def cancel(self, handle: str) -> None:
+        if self._start_state(handle) == "waiting":  # no node yet, so no worker either
+            with self._lock:
+                pending = self._pending.pop(handle)
+            self._release(handle, pending.actor)
+            return
         actor = self._actor(handle)
         if actor is None:
             return
@@ -164,12 +223,12 @@ class RayExecutor:
     def _release(self, handle: str, actor: Any) -> None:
         self._ray.kill(actor)
         with self._lock:
-            self._started.discard(handle)
+            self._actors.pop(handle, None)
 
     def shutdown(self) -> None:
         """Stop this server's running jobs; a Ray instance this executor started ends too."""
         with self._lock:
-            handles = list(self._started)
+            handles = list(self._actors)
         for handle in handles:
             self.cancel(handle)
         if not self.address:
