@@ -194,7 +194,9 @@ class RayExecutor:
             code = ray.get(actor.poll.remote(), timeout=2)
         except ray.exceptions.GetTimeoutError:
             return None
-        except ray.exceptions.RayActorError:
+        except ray.exceptions.RayActorError:  # its node died, or someone killed it
+            with self._lock:
+                self._actors.pop(handle, None)
             return UNKNOWN_EXIT
         if code is not None:
             self._release(handle, actor)
