@@ -52,12 +52,14 @@ def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str]:
     address. Killing the group ends the cluster."""
     port = free_port()
     log = temp_dir / "head.log"
-    head = subprocess.Popen(
-        [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
-         "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
-         # Jobs pass no objects through Ray: a small store, whatever /dev/shm holds.
-         "--object-store-memory", str(100 * 1024 ** 2), "--temp-dir", str(temp_dir), "--block"],
-        stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
+    with open(log, "wb") as output:  # the head keeps its own copy of the descriptor
+        head = subprocess.Popen(
+            [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
+             "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
+             # Jobs pass no objects through Ray: a small store, whatever /dev/shm holds.
+             "--object-store-memory", str(100 * 1024 ** 2), "--temp-dir", str(temp_dir),
+             "--block"],
+            stdout=output, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 120
     while b"Ray runtime started" not in log.read_bytes():
         if head.poll() is not None or time.monotonic() > deadline:

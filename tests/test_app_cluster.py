@@ -32,7 +32,7 @@ def _benchmark(name: str):
 
 
 @pytest.fixture(scope="module")
-def ray_cluster(tmp_path_factory) -> Iterator[str]:
+def ray_cluster() -> Iterator[str]:
     """The address of a one-node Ray cluster (2 CPUs) that lives as long as this module,
     started as the executor benchmark starts its own."""
     ray = pytest.importorskip("ray")
@@ -129,8 +129,9 @@ def test_a_job_no_node_can_take_waits_then_fails_saying_why(tmp_path, postgres_d
     executor = RayExecutor(address=ray_cluster, cpus_per_job=3, start_timeout_s=3)
     with TestClient(create_app(settings, executor)) as client:
         config = {**TINY_BC, "expert_dataset": str(tiny_expert_dataset)}
-        waiting_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
-        cancelled_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
+        waiting_id, cancelled_id = (
+            client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
+            for _ in range(2))
         # Both are handed to Ray at once: starting one does not hold up the queue.
         wait_for(lambda: job_of(client, cancelled_id)["status"] == "running", timeout_s=5,
                  interval_s=0.02, what="the second job to be handed to Ray")

@@ -12,7 +12,8 @@ from app.executors.local import LocalProcessExecutor
 if TYPE_CHECKING:
     from app.settings import Settings
 
-__all__ = ["NEVER_STARTED", "UNKNOWN_EXIT", "Executor", "LaunchSpec", "LocalProcessExecutor", "make_executor"]
+__all__ = ["NEVER_STARTED", "UNKNOWN_EXIT", "Executor", "LaunchSpec", "LocalProcessExecutor",
+           "make_executor"]
 
 
 def make_executor(settings: Settings) -> Executor:

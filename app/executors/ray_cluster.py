@@ -3,9 +3,10 @@ started it, on whichever node has the CPUs (and GPUs) the job asks for.
 
 The actor is named (``reprdice-job-<id>-<token>`` in the executor's namespace) and the name
 is the job's handle, so after a crash the next server finds the jobs still running on an
-external cluster by name (a clean shutdown cancels them, as the local pool does). The actor only starts the worker command, reports its exit code and ends
-its process group on cancel; the worker itself talks to the database and writes into the
-runs directory as a local job does. On a cluster of several machines both must therefore be
+external cluster by name (a clean shutdown cancels them, as the local pool does). The actor
+only starts the worker command, reports its exit code and ends its process group on
+cancel; the worker itself talks to the database and writes into the runs directory as a
+local job does. On a cluster of several machines both must therefore be
 shared: PostgreSQL for the database (:class:`app.settings.Settings` refuses SQLite with a
 cluster address) and a runs directory every node mounts at the same path. Every node runs
 the same environment as the server (the image of ``docker/``), so ``python -m app.worker``
@@ -167,13 +168,12 @@ class RayExecutor:
             try:
                 ray.get(pending.started)
                 with self._lock:
-                    self._pending.pop(handle, None)
+                    self._pending.pop(handle, None)  # from now on, polls ask the actor
                 return "started"
             except ray.exceptions.RayError as error:  # e.g. the worker command failed
                 reason = f"Ray could not start the worker: {str(error).strip().splitlines()[-1]}"
-        self._release(handle, pending.actor)
+        self._forget_pending(handle, pending)
         with self._lock:
-            self._pending.pop(handle, None)
             self._failures[handle] = reason
         # The job's log is where its reader looks first.
         pending.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -209,8 +209,9 @@ class RayExecutor:
     def cancel(self, handle: str) -> None:
         if self._start_state(handle) == "waiting":  # no node yet, so no worker either
             with self._lock:
-                pending = self._pending.pop(handle)
-            self._release(handle, pending.actor)
+                pending = self._pending.get(handle)
+            if pending is not None:
+                self._forget_pending(handle, pending)
             return
         actor = self._actor(handle)
         if actor is None:
@@ -221,6 +222,12 @@ class RayExecutor:
         except ray.exceptions.RayActorError:
             pass
         self._release(handle, actor)
+
+    def _forget_pending(self, handle: str, pending: _Pending) -> None:
+        """Remove a job that never got a node: its actor holds no worker yet."""
+        self._release(handle, pending.actor)
+        with self._lock:
+            self._pending.pop(handle, None)
 
     def _release(self, handle: str, actor: Any) -> None:
         self._ray.kill(actor)
