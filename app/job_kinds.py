@@ -111,7 +111,8 @@ class ImitateConfig(_Config):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     algo_config: dict[str, Any] = Field(
         default_factory=dict, description="overrides of the algorithm's config fields "
-                                          "(the CLI's --set FIELD=VALUE)")
+                                          "(the CLI's --set FIELD=VALUE; the fields: "
+                                          "reprdice algos ALGO, GET /api/algorithms)")
 
     _task = field_validator("task")(_check_task)
 
@@ -203,9 +204,22 @@ def _field_from_action(action: argparse.Action) -> tuple[Any, Any]:
     return base, Field(default=action.default, description=action.help, **bounds)
 
 
-def model_from_command(command: str, model_name: str) -> type[BaseModel] | None:
+def _representation_sets(value: list[str]) -> list[str]:
+    # A pretrain job's FIELD=VALUE list, checked at submission as `reprdice pretrain --set`
+    # checks it at start: an unknown field or a bad value is a 422 naming it, not a failed job.
+    from reprdice.algos.base import config_from_dict
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.cli import parse_sets
+
+    config_from_dict(RepresentationConfig, parse_sets(value))
+    return value
+
+
+def model_from_command(command: str, model_name: str,
+                       validators: dict[str, Any] | None = None) -> type[BaseModel] | None:
     """A pydantic model of a CLI sub-command's options (without ``out``), or None when
-    this install's CLI has no such command."""
+    this install's CLI has no such command. ``validators`` maps an option's name to a
+    function of its value that raises ValueError on a value the command would refuse."""
     from reprdice.cli import build_parser
 
     parser = build_parser()
@@ -218,7 +232,10 @@ def model_from_command(command: str, model_name: str) -> type[BaseModel] | None:
         if action.dest in ("help", "out", "quiet", "json") or not action.option_strings:
             continue
         fields[action.dest] = _field_from_action(action)
-    return create_model(model_name, __base__=_Config, __doc__=sub.description, **fields)
+    checks = {f"_check_{name}": field_validator(name)(check)
+              for name, check in (validators or {}).items() if name in fields}
+    return create_model(model_name, __base__=_Config, __doc__=sub.description,
+                        __validators__=checks, **fields)
 
 
 @dataclass(frozen=True)
@@ -240,7 +257,8 @@ def job_kinds() -> dict[str, JobKind]:
         "collect": JobKind("collect", "collect", "record a dataset with a shipped policy",
                            CollectConfig),
         "pretrain": JobKind("pretrain", "pretrain", "pre-train a dynamics representation",
-                            model_from_command("pretrain", "PretrainConfig")),
+                            model_from_command("pretrain", "PretrainConfig",
+                                               {"set": _representation_sets})),
         "imitate": JobKind("imitate", "train", "train an imitation policy", ImitateConfig),
         "evaluate": JobKind("evaluate", "eval", "evaluate a policy, render videos and a "
                                                 "replayable rollout", EvaluateConfig),

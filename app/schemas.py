@@ -154,6 +154,27 @@ class JobKindOut(BaseModel):
     config_schema: dict[str, Any] | None
 
 
+class ConfigFieldOut(BaseModel):
+    name: str
+    type: str = Field(description="the annotation as written, e.g. float or tuple[int, ...]")
+    default: Any
+    doc: str
+    choices: list[str] | None = None
+
+
+class AlgorithmOut(BaseModel):
+    name: str = Field(description="an algorithm, or 'representation' for pre-training")
+    summary: str
+    command: str = Field(description="the reprdice command whose --set takes these fields")
+    uses_representation: bool
+    fields: list[ConfigFieldOut] = Field(
+        description="what an imitate job's algo_config (a pretrain job's set) may change")
+
+
+class AlgorithmList(BaseModel):
+    items: list[AlgorithmOut]
+
+
 class JobKindList(BaseModel):
     items: list[JobKindOut]
     algorithms: list[str]

@@ -79,7 +79,7 @@ class CommandExtension:
 
 
 def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.ArgumentParser:
-    from reprdice.algos import ALGORITHMS
+    from reprdice.algos import ALGORITHMS, REPRESENTATION
     from reprdice.experts import POLICY_NAMES, QUALITIES
 
     parser = OneLineErrorParser(
@@ -133,7 +133,8 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     _add_task(train)
     _add_dynamics(train)
     _add_run_options(train, steps=100_000, out="run directory",
-                     config="the algorithm's config, e.g. --set lr=3e-4")
+                     config="the algorithm's config, e.g. --set lr=3e-4 (the fields: "
+                            "reprdice algos ALGO)")
     train.add_argument("--aux-dataset", action="append", default=[], dest="aux_datasets",
                        help="auxiliary dataset .npz; repeat for several")
     train.add_argument("--representation", default=None,
@@ -156,7 +157,8 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                      help="auxiliary dataset .npz (same dynamics, any policy); repeat for several")
     # --steps 0 writes the untrained phi, mu: the control of an ablation.
     _add_run_options(pre, steps=50_000, out="artifact directory",
-                     config="the representation config, e.g. --set feature_dim=256",
+                     config="the representation config, e.g. --set feature_dim=256 (the "
+                            "fields: reprdice algos representation)",
                      least_steps=0)
     pre.add_argument("--eval-every", type=AtLeast(0), default=5000,
                      help="updates between held-out diagnostics (default 5000)")
@@ -181,6 +183,17 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     ev.add_argument("--record", type=Path, default=None, metavar="DIR",
                     help="also record the first evaluation episode for playback (qpos per "
                          "step; foot contacts on Go2) as DIR/episode_0.npz")
+
+    algos = commands.add_parser(
+        "algos", help="list the algorithms and the config fields --set takes",
+        description="Without NAME: the algorithms. With NAME: the fields of its config, "
+                    "each with its default and what it does; 'reprdice train --algo NAME "
+                    "--set FIELD=VALUE' changes one ('representation': the fields of "
+                    "'reprdice pretrain --set').")
+    algos.add_argument("name", nargs="?", default=None, metavar="NAME",
+                       choices=[*ALGORITHMS, REPRESENTATION],
+                       help=f"{', '.join(ALGORITHMS)} or {REPRESENTATION}")
+    algos.add_argument("--json", action="store_true", help="print JSON")
 
     experts = commands.add_parser("experts", help="show the shipped experts' manifest",
                                   description="Expert, medium and random returns of every task.")
@@ -359,6 +372,34 @@ def cmd_eval(args: argparse.Namespace) -> None:
         print(f"  {name:16s} {value['mean']:8.3f} +- {value['std']:.3f}")
 
 
+def cmd_algos(args: argparse.Namespace) -> None:
+    import textwrap
+
+    from reprdice.algos import catalogue as algorithm_catalogue
+
+    catalogue = algorithm_catalogue(args.name)
+    if args.json:
+        print(json.dumps(catalogue[0] if args.name else catalogue, indent=2))
+        return
+    if args.name is None:
+        width = max(len(e["name"]) for e in catalogue)
+        for entry in catalogue:
+            print(f"{entry['name']:{width}s}  {entry['summary']} ({len(entry['fields'])} fields)")
+        print("\nthe fields of one, with defaults: reprdice algos NAME")
+        return
+    entry = catalogue[0]
+    print(f"{entry['name']}: {entry['summary']}")
+    print(f"change a field with {entry['command']} --set FIELD=VALUE; defaults shown\n")
+    for field in entry["fields"]:
+        default = field["default"]
+        shown = ",".join(map(str, default)) if isinstance(default, list) else default
+        kind = field["type"] + (": " + " | ".join(field["choices"]) if field["choices"] else "")
+        print(f"{field['name']} = {shown}  ({kind})")
+        for paragraph in (field["doc"] or "(undocumented)").split("\n\n"):
+            print(textwrap.fill(" ".join(paragraph.split()), width=88, initial_indent="    ",
+                                subsequent_indent="    "))
+
+
 def cmd_experts(args: argparse.Namespace) -> None:
     from reprdice.experts import manifest
 
@@ -419,8 +460,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 
 COMMANDS = {"collect": cmd_collect, "import": cmd_import, "pretrain": cmd_pretrain,
-            "train": cmd_train, "eval": cmd_eval, "experts": cmd_experts, "info": cmd_info,
-            "demo": cmd_demo}
+            "train": cmd_train, "eval": cmd_eval, "algos": cmd_algos, "experts": cmd_experts,
+            "info": cmd_info, "demo": cmd_demo}
 
 
 def main(argv: list[str] | None = None, extensions: Sequence[CommandExtension] = ()) -> int:
@@ -444,6 +485,12 @@ def main(argv: list[str] | None = None, extensions: Sequence[CommandExtension] =
     except KeyboardInterrupt:
         print(f"reprdice {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (reprdice algos --json | head): no traceback, and none from
+        # the interpreter flushing stdout at exit either.
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     return 0
 
 

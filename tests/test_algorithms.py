@@ -87,3 +87,71 @@ def test_initial_states_from_next_states_run_and_differ(name, auxiliary):
     reused = run(build(name, data, initial_states="next_states"), 5)
     assert all(math.isfinite(v) for record in reused for v in record.values())
     assert reused != run(build(name, data), 5)
+
+
+# --- what `reprdice algos`, /api/algorithms and the launch form show of each config ---
+
+def _described_configs():
+    from reprdice.algos import REPRESENTATION, config_fields
+    from reprdice.algos.representation import RepresentationConfig
+
+    configs = {name: entry.config_cls for name, entry in ALGORITHMS.items()}
+    configs[REPRESENTATION] = RepresentationConfig
+    return [(name, cls, config_fields(name)) for name, cls in configs.items()]
+
+
+@pytest.mark.parametrize("name, cls, fields", _described_configs(),
+                         ids=lambda v: v if isinstance(v, str) else "")
+def test_every_config_field_is_described_with_its_real_default(name, cls, fields):
+    import dataclasses
+
+    declared = dataclasses.fields(cls)
+    assert [f.name for f in fields] == [f.name for f in declared]  # declaration order
+    defaults = cls()
+    for field in fields:
+        assert field.doc and "``" not in field.doc and ":func:" not in field.doc, field.name
+        value = getattr(defaults, field.name)
+        assert field.default == (list(value) if isinstance(value, tuple) else value), field.name
+        assert field.type.split("[")[0] in ("int", "float", "bool", "str", "tuple"), field.type
+
+
+@pytest.mark.parametrize("name, cls, fields", _described_configs(),
+                         ids=lambda v: v if isinstance(v, str) else "")
+def test_every_offered_choice_is_accepted_and_nothing_else(name, cls, fields):
+    from reprdice.algos.base import config_from_dict
+
+    with_choices = [f for f in fields if f.choices]
+    for field in with_choices:
+        for choice in field.choices:
+            assert getattr(config_from_dict(cls, {field.name: choice}), field.name) == choice
+        with pytest.raises(ValueError, match=field.name.removeprefix("repr_")):
+            config_from_dict(cls, {field.name: "no-such-choice"})
+    if name in ("valuedice", "reprdice", "representation"):
+        assert any(f.name.endswith("precision") for f in with_choices)
+
+
+def test_attribute_docs_are_read_from_the_class_that_declares_them():
+    from dataclasses import dataclass
+
+    from reprdice.algos.base import choice_field, describe_config
+
+    @dataclass(frozen=True)
+    class Base:
+        rate: float = 0.5
+        """How fast, see :func:`somewhere` and ``rate``."""
+        mode: str = choice_field("a", ("a", "b"))
+        """Which one (:func:`check_mode`)."""
+
+    @dataclass(frozen=True)
+    class Child(Base):
+        width: tuple[int, ...] = (3, 4)
+        """Widths."""
+        undocumented: bool = False
+
+    fields = {f.name: f for f in describe_config(Child)}
+    assert fields["rate"].doc == "How fast, see somewhere and rate."
+    assert fields["mode"].doc == "Which one." and fields["mode"].choices == ("a", "b")
+    assert fields["width"].default == [3, 4] and fields["width"].type == "tuple[int, ...]"
+    assert fields["undocumented"].doc == ""
+    with pytest.raises(ValueError, match="not one of"):
+        choice_field("c", ("a", "b"))

@@ -185,6 +185,11 @@ def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_pa
      ["body", "config", "expert_episodes"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"lr": "fast"}}},
      ["body", "config", "algo_config"]),
+    # A pretrain job's FIELD=VALUE list is checked at submission, as the CLI checks --set.
+    ({"kind": "pretrain", "config": {"task": "hopper", "set": ["feature_dim=big"]}},
+     ["body", "config", "set"]),
+    ({"kind": "pretrain", "config": {"task": "hopper", "set": ["width=3"]}},
+     ["body", "config", "set"]),
     ({"kind": "collect", "config": {"task": "hopper", "quality": "great"}},
      ["body", "config", "quality"]),
     ({"kind": "evaluate", "config": {"task": "hopper"}}, ["body", "config", "policy"]),
@@ -231,6 +236,34 @@ def test_health_kinds_and_openapi_contract(client):
                 if path != "/api/events" and "artifacts/{name}" not in path:
                     media = response["content"]["application/json"]["schema"]
                     assert "$ref" in media or media.get("type") == "object", (method, path)
+
+
+def test_algorithms_endpoint_gives_each_config_field_the_cli_would_take(client):
+    from reprdice.algos import ALGORITHMS
+
+    items = {a["name"]: a for a in client.get("/api/algorithms").json()["items"]}
+    assert set(items) == {*ALGORITHMS, "representation"}
+    valuedice = client.get("/api/algorithms/valuedice").json()
+    assert valuedice == items["valuedice"]
+    fields = {f["name"]: f for f in valuedice["fields"]}
+    assert fields["bc_weight"]["default"] == 0.0 and fields["bc_weight"]["type"] == "float"
+    assert fields["update_order"]["choices"] == ["simultaneous", "alternating"]
+    assert items["reprdice"]["uses_representation"] and not items["bc"]["uses_representation"]
+    # Every field it lists is one a job's config accepts, at the default it shows.
+    from app.job_kinds import validate_config
+
+    for name, entry in items.items():
+        if name == "representation":
+            config = {"task": "hopper", "set": [f"{f['name']}={','.join(map(str, f['default']))}"
+                                                if isinstance(f["default"], list) else
+                                                f"{f['name']}={f['default']}"
+                                                for f in entry["fields"]]}
+            validate_config("pretrain", config)
+        else:
+            validate_config("imitate", {**TINY_BC, "algo": name, "algo_config": {
+                f["name"]: f["default"] for f in entry["fields"]}})
+    missing = client.get("/api/algorithms/sac")
+    assert missing.status_code == 404 and "'sac'" in missing.json()["detail"]
 
 
 def test_config_fields_are_the_cli_option_names():

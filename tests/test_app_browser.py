@@ -1,12 +1,13 @@
 """A real browser against a real server: Debian's chromium, driven by Playwright, loads
-the dashboard served by ``reprdice serve`` on 127.0.0.1, launches a run from the form,
-watches its curve grow, renders a rollout and opens it in the embedded inspector.
+the dashboard served by ``reprdice serve`` on 127.0.0.1, launches a run from the form (one
+of the algorithm's options changed in its options panel), watches its curve grow, renders a rollout and opens it in the embedded inspector.
 
 Select with ``-m browser``. CI installs chromium; elsewhere the test skips without it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -86,8 +87,23 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
                             ("eval_episodes", "1"), ("checkpoint_every", "500")):
             form.locator(f"[name={name}]").fill(value)
         form.locator("[name=__tags]").fill("browser")
+        # BC's own options, shown at their defaults; a bad one is refused inside the panel.
+        options = form.locator("#options")
+        options.locator("summary").click()
+        expect(options.locator("[data-option=lr]")).to_have_value("0.001")
+        options.locator("[data-option=hidden]").fill("wide,deep")
+        options.locator("summary").click()  # closed again: the refusal must reopen it
+        form.locator("#submit").click()
+        expect(options.locator("[data-error=algo_config]")).to_contain_text("hidden")
+        assert options.evaluate("details => details.open")
+        options.locator("[data-option=hidden]").fill("256,256")  # back to the default
+        options.locator("[data-option=lr]").fill("0.0005")
+        expect(options.locator("#options-count")).to_have_text("1 changed")
         form.locator("#submit").click()
         page.wait_for_url("**/ui/run.html?id=*")
+        job_id = page.url.rsplit("=", 1)[1]
+        with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
+            assert json.load(response)["config"]["algo_config"] == {"lr": 0.0005}
 
         plot = page.locator("#plot-bc_loss")
         expect(plot).to_be_visible(timeout=90_000)

@@ -7,7 +7,8 @@ import pytest
 
 from reprdice.cli import main
 
-SUBCOMMANDS = ["collect", "import", "train", "eval", "experts", "info", "demo"]
+SUBCOMMANDS = ["collect", "import", "train", "pretrain", "eval", "algos", "experts", "info",
+               "demo"]
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)
@@ -107,3 +108,31 @@ def test_user_errors_are_one_line_not_tracebacks(tmp_path, capsys):
     assert main(["train", "--algo", "bc", "--task", "hopper", "--set", "lr", "--out",
                  str(tmp_path / "s")]) == 2
     assert "FIELD=VALUE" in capsys.readouterr().err
+
+
+def test_algos_lists_every_algorithm_and_each_ones_fields(capsys):
+    from reprdice.algos import ALGORITHMS
+
+    assert main(["algos"]) == 0
+    listing = capsys.readouterr().out
+    for name in [*ALGORITHMS, "representation"]:
+        assert any(line.startswith(name + " ") for line in listing.splitlines()), name
+
+    assert main(["algos", "valuedice"]) == 0
+    text = capsys.readouterr().out
+    assert "reprdice train --algo valuedice --set FIELD=VALUE" in text
+    assert "bc_weight = 0.0  (float)" in text
+    assert "initial_states = states  (str: states | next_states | starts | telescoped)" in text
+
+    assert main(["algos", "representation", "--json"]) == 0
+    entry = json.loads(capsys.readouterr().out)
+    assert entry["command"] == "reprdice pretrain"
+    fields = {f["name"]: f for f in entry["fields"]}
+    assert fields["feature_dim"]["default"] == 1024 and fields["negatives"]["choices"] == ["expert", "all"]
+
+
+def test_algos_refuses_an_unknown_name_in_one_line():
+    result = subprocess.run([sys.executable, "-m", "reprdice.cli", "algos", "sac"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "'sac'" in result.stderr

@@ -6,11 +6,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from reprdice.algos.base import ImitationData, Learner, config_from_dict
+from reprdice.algos.base import (ConfigField, ImitationData, Learner, config_from_dict,
+                                 describe_config)
 from reprdice.algos.bc import BC, BCConfig
 from reprdice.algos.demodice import DemoDICE, DemoDICEConfig
 from reprdice.algos.dwbc import DWBC, DWBCConfig
 from reprdice.algos.repr_valuedice import ReprValueDICE, ReprValueDICEConfig
+from reprdice.algos.representation import RepresentationConfig
 from reprdice.algos.valuedice import ValueDICE, ValueDICEConfig
 
 
@@ -51,5 +53,35 @@ def make_config(name: str, overrides: dict[str, Any] | None = None) -> Any:
     return config_from_dict(get_algorithm(name).config_cls, overrides or {})
 
 
-__all__ = ["ALGORITHMS", "AlgorithmEntry", "ImitationData", "Learner", "get_algorithm",
-           "make_config"]
+REPRESENTATION = "representation"
+"""The name :func:`config_fields` gives the pre-training config (``reprdice pretrain --set``)."""
+
+
+def config_fields(name: str) -> list[ConfigField]:
+    """The fields ``--set FIELD=VALUE`` takes, with type, default, doc and choices: of the
+    algorithm ``name``'s config, or of pre-training's for ``"representation"``."""
+    if name == REPRESENTATION:
+        return describe_config(RepresentationConfig)
+    try:
+        return describe_config(get_algorithm(name).config_cls)
+    except ValueError:
+        raise ValueError(f"unknown algorithm {name!r}; choose from "
+                         f"{', '.join([*ALGORITHMS, REPRESENTATION])}") from None
+
+
+def catalogue(name: str | None = None) -> list[dict[str, Any]]:
+    """The algorithms and pre-training with their config fields, JSON-able (``reprdice algos
+    --json``, the app's ``/api/algorithms``): every entry, or the one named."""
+    entries = [{"name": k, "summary": v.summary, "command": f"reprdice train --algo {k}",
+                "uses_representation": v.uses_representation} for k, v in ALGORITHMS.items()]
+    entries.append({"name": REPRESENTATION, "command": "reprdice pretrain",
+                    "summary": "dynamics-representation pre-training (phi, mu)",
+                    "uses_representation": False})
+    chosen = [e for e in entries if name is None or e["name"] == name]
+    if not chosen:
+        config_fields(name or "")  # raises ValueError naming the choices
+    return [{**e, "fields": [f.to_dict() for f in config_fields(e["name"])]} for e in chosen]
+
+
+__all__ = ["ALGORITHMS", "REPRESENTATION", "AlgorithmEntry", "ConfigField", "ImitationData",
+           "Learner", "catalogue", "config_fields", "get_algorithm", "make_config"]

@@ -25,7 +25,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from reprdice.nets import TanhGaussianActor, check_precision
+from reprdice.algos.base import choice_field
+from reprdice.nets import PRECISIONS, TanhGaussianActor, check_precision
 from reprdice.policies import ActorPolicy
 
 # Added to input gradients before their norm, as in the ValueDICE code: keeps the norm's
@@ -207,14 +208,14 @@ class DICEOptions:
     batch_size: int = 256
     """Expert transitions per update (ValueDICE draws as many replay ones when it has
     auxiliary data)."""
-    precision: str = "float32"
+    precision: str = choice_field("float32", PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
-    initial_states: str = "states"
+    initial_states: str = choice_field("states", INITIAL_STATES)
     """s0: the batch's expert states (the reference), its next states reusing a' (half the
     policy work), ``starts``, the demonstrations' first states, or ``telescoped``, the
     batch's states with the initial term telescoped over its transitions
     (:func:`check_initial_states`)."""
-    update_order: str = "simultaneous"
+    update_order: str = choice_field("simultaneous", UPDATE_ORDERS)
     """Dual and policy steps from one graph (ValueDICE's reference) or alternating, the
     dual first, as the paper's Algorithm 1 (:func:`check_update_order`)."""
     dual_steps: int = 1

@@ -76,15 +76,15 @@ from typing import Any
 import torch
 from torch import nn
 
-from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
+from reprdice.algos.base import ImitationData, adam, choice_field, seeded, torch_generator
 from reprdice.algos.dice import (DICEOptions, MinMaxUpdate, action_anchor, dice_objective,
                                  gradient_norm_penalty, input_gradient, interpolate,
                                  relu_mlp_input_gradient)
-from reprdice.algos.representation import (META_FILE, Representation, RepresentationConfig,
-                                           pretrain)
+from reprdice.algos.representation import (META_FILE, NEGATIVE_SOURCES, Representation,
+                                           RepresentationConfig, pretrain)
 from reprdice.algos.valuedice import q_network
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import (DynamicsRepresentation, autocast, make_actor,
+from reprdice.nets import (PRECISIONS, DynamicsRepresentation, autocast, make_actor,
                            orthogonal_regularization)
 
 # Rows of the feature tables computed per forward pass when they are built.
@@ -104,7 +104,7 @@ class ReprValueDICEConfig(DICEOptions):
     penalize_features: bool = True
     """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
     penalises f_xi alone, as the authors' code does."""
-    normalizer: str = "expert"
+    normalizer: str = choice_field("expert", NORMALIZERS)
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data). phi and mu are re-based
     to the same inputs exactly (:meth:`Representation.rebased`), so they compute the same
@@ -122,11 +122,11 @@ class ReprValueDICEConfig(DICEOptions):
     """Inline pre-training: learning rate."""
     repr_log_reg: float = 1.0
     """Inline pre-training: lambda of the log regulariser."""
-    repr_negatives: str = "expert"
+    repr_negatives: str = choice_field("expert", NEGATIVE_SOURCES)
     """Inline pre-training: negatives from expert states or all states."""
     repr_batch_size: int = 256
     """Inline pre-training: batch size."""
-    repr_precision: str = "float32"
+    repr_precision: str = choice_field("float32", PRECISIONS)
     """Inline pre-training: float32 or bfloat16 matrix products."""
 
     def __post_init__(self) -> None:

@@ -53,11 +53,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from reprdice.algos.base import (ImitationData, adam, config_from_dict, seeded,
+from reprdice.algos.base import (ImitationData, adam, choice_field, config_from_dict, seeded,
                                  torch_generator)
 from reprdice.data import Normalizer, Transitions, TransitionSampler
 from reprdice.data.io import atomic_write
-from reprdice.nets import DynamicsRepresentation, autocast, check_precision, flush_denormals
+from reprdice.nets import (PRECISIONS, DynamicsRepresentation, autocast, check_precision,
+                           flush_denormals)
 
 ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
@@ -87,7 +88,7 @@ class RepresentationConfig:
     """lambda, weight of the log-mean regulariser."""
     log_floor: float = 1e-6
     """Floor of the mean over negatives before its log (guards log 0 only)."""
-    negatives: str = "expert"
+    negatives: str = choice_field("expert", NEGATIVE_SOURCES)
     """Noise distribution p_n of the negatives: expert states (the paper's) or all states.
 
     phi^T mu estimates P(s'|s,a) / p_n(s'), which has no bound where auxiliary next states
@@ -102,7 +103,7 @@ class RepresentationConfig:
     """Fraction of transitions held out for the diagnostics."""
     ranking_states: int = 256
     """Random states each held-out transition is ranked against."""
-    precision: str = "float32"
+    precision: str = choice_field("float32", PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
 
     def __post_init__(self) -> None:

@@ -7,7 +7,7 @@ import asyncio
 from collections.abc import AsyncIterable
 from datetime import datetime
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, HTTPException, Request
 from fastapi.sse import EventSourceResponse
 from sqlalchemy import select, text
 
@@ -15,7 +15,8 @@ from app import __version__
 from app.api.deps import SchedulerDep, SessionDep, SettingsDep, ViewerDep
 from app.job_kinds import job_kinds
 from app.models import Job
-from app.schemas import HealthOut, JobCreated, JobEvent, JobKindList, JobKindOut
+from app.schemas import (AlgorithmList, AlgorithmOut, HealthOut, JobCreated, JobEvent,
+                         JobKindList, JobKindOut)
 from app.services import jobs
 
 router = APIRouter(prefix="/api", tags=["system"])
@@ -44,6 +45,26 @@ def kinds() -> JobKindList:
                           config_schema=k.model.model_json_schema() if k.model else None)
                for k in job_kinds().values()],
         algorithms=sorted(ALGORITHMS), tasks=envs.names())
+
+
+@router.get("/algorithms", response_model=AlgorithmList)
+def algorithms() -> AlgorithmList:
+    """Every algorithm, and pre-training, with the config fields it takes: type, default, what
+    it does and, where the value is one of a few, the choices."""
+    from reprdice.algos import catalogue
+
+    return AlgorithmList(items=catalogue())
+
+
+@router.get("/algorithms/{name}", response_model=AlgorithmOut,
+            responses={404: {"description": "no such algorithm"}})
+def algorithm(name: str) -> AlgorithmOut:
+    from reprdice.algos import catalogue
+
+    try:
+        return AlgorithmOut(**catalogue(name)[0])
+    except ValueError as error:
+        raise HTTPException(404, str(error)) from None
 
 
 DEMO_STEPS = 3000
