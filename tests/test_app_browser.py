@@ -104,6 +104,7 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
         job_id = page.url.rsplit("=", 1)[1]
         with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
             assert json.load(response)["config"]["algo_config"] == {"lr": 0.0005}
+        expect(page.locator("#details")).to_contain_text("lr=0.0005")  # what it changed
 
         plot = page.locator("#plot-bc_loss")
         expect(plot).to_be_visible(timeout=90_000)
