@@ -78,6 +78,11 @@ def test_config_mistakes_are_reported_when_the_config_is_built():
     for bad in ({"repr_negatives": "random"}, {"repr_precision": "half"}, {"precision": "half"}):
         with pytest.raises(ValueError):
             make_config("reprdice", bad)
+    # A misspelt field is named with the field it most likely meant, and the known ones.
+    with pytest.raises(ValueError, match=r"bc_wieght \(did you mean bc_weight\?\); known: gamma"):
+        make_config("valuedice", {"bc_wieght": 1})
+    with pytest.raises(ValueError, match=r"unknown BCConfig field\(s\): zzz; known"):
+        make_config("bc", {"zzz": 1})
 
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])

@@ -137,7 +137,12 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}; "
+        import difflib
+
+        guesses = [f"{name} (did you mean {close[0]}?)" if close else name
+                   for name in unknown
+                   for close in [difflib.get_close_matches(name, fields, n=1)]]
+        raise ValueError(f"unknown {cls.__name__} field(s): {', '.join(guesses)}; "
                          f"known: {', '.join(fields)}")
     converted = {}
     for name, value in values.items():
