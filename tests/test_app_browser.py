@@ -1,6 +1,8 @@
 """A real browser against a real server: Debian's chromium, driven by Playwright, loads
 the dashboard served by ``reprdice serve`` on 127.0.0.1, launches a run from the form (one
-of the algorithm's options changed in its options panel), watches its curve grow, renders a rollout and opens it in the embedded inspector.
+of the algorithm's options changed in its options panel), watches its curve grow,
+renders a rollout and opens it in the embedded inspector, then compares the run with one
+at the algorithm's defaults.
 
 Select with ``-m browser``. CI installs chromium; elsewhere the test skips without it.
 """
@@ -129,5 +131,22 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
         page.wait_for_timeout(3000)  # let the software WebGL renderer draw a few frames
         page.screenshot(path=str(Path(os.environ.get("REPRDICE_SCREENSHOT_DIR", "/tmp"))
                                  / "reprdice-browser-test.png"), full_page=True)
+
+        # The same run again with BC's defaults: the comparison names the one option the
+        # first run changed, with the default the second one used (not a blank).
+        with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
+            config = json.load(response)["config"]
+        request = urllib.request.Request(
+            f"{server}/api/jobs", method="POST", headers={"Content-Type": "application/json"},
+            data=json.dumps({"kind": "imitate", "config": {
+                **config, "algo_config": {}, "steps": 20, "log_every": 10,
+                "checkpoint_every": 10}}).encode())
+        with urllib.request.urlopen(request, timeout=10) as response:
+            other = json.load(response)["id"]
+        page.goto(f"{server}/ui/compare.html?ids={job_id},{other}")
+        lr_row = page.locator("#diff tr", has_text="options.lr")
+        expect(lr_row).to_contain_text("0.0005")
+        expect(lr_row).to_contain_text("0.001")
+        expect(page.locator("#diff")).not_to_contain_text("options.hidden")
         browser.close()
     assert not errors, errors
