@@ -24,6 +24,10 @@ controller under random commands), generated deterministically on first use and 
 deterministic action; metrics are mean and std over all episodes of all seeds, per task and
 averaged over the three tasks as the paper's table is.
 
+``--table-from DIR ...`` runs nothing and prints the table and checks of earlier folders'
+episodes together: seeds of one method from several calls, or each method from its own
+folder (a method's seeds must share a setting).
+
 Writes into ``--out`` (default ``runs/benchmarks/go2``): ``results.json`` (every episode's
 metrics, run times, the command line), ``table.md`` (the printed table) and one SVG bar
 chart per metric in ``plots/``, plus a playback rollout of each method (``rollouts/``).
@@ -122,6 +126,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="shorten episodes (data and evaluation), for quick checks")
     parser.add_argument("--out", type=Path, default=None,
                         help="output directory (default runs/benchmarks/go2)")
+    parser.add_argument("--table-from", type=Path, nargs="+", default=None, metavar="DIR",
+                        help="run nothing: print the table and target checks of the episodes "
+                             "in these earlier --out folders together (seeds of one method "
+                             "from several calls, or several methods' folders)")
     parser.add_argument("--quick", action="store_true",
                         help="tiny budget: go2-walk, 1 seed, 2 expert / 4 auxiliary "
                              "episodes of 2 s, 200 updates, 2 evaluation episodes")
@@ -465,9 +473,7 @@ def load_previous(out: Path, setting: dict[str, Any]) -> tuple[PerSeed, dict[str
     path = out / "results.json"
     if not path.exists():
         return {}, {}
-    previous = json.loads(path.read_text())
-    if "setting" not in previous:
-        previous.update(_legacy_setting(previous.get("args", {})) or {})
+    previous = _read(path)
     if "setting" not in previous:
         aside = out / "results.before-merge.json"
         n = 1
@@ -482,6 +488,18 @@ def load_previous(out: Path, setting: dict[str, Any]) -> tuple[PerSeed, dict[str
                    for k, v in setting.items() if previous["setting"].get(k) != v]
         raise ValueError(f"{path} holds results made with other settings: "
                          f"{', '.join(changed)}; use those settings or another --out")
+    return _by_seed(previous), dict(previous.get("timings_s", {}))
+
+
+def _read(path: Path) -> dict[str, Any]:
+    # A results.json, its setting read back from its args when it predates the record.
+    previous = json.loads(path.read_text())
+    if "setting" not in previous:
+        previous.update(_legacy_setting(previous.get("args", {})) or {})
+    return previous
+
+
+def _by_seed(previous: dict[str, Any]) -> PerSeed:
     per_seed: PerSeed = {}
     for method, per_task in previous["episodes"].items():
         for task, episodes in per_task.items():
@@ -490,7 +508,64 @@ def load_previous(out: Path, setting: dict[str, Any]) -> tuple[PerSeed, dict[str
             n = len(episodes) // max(len(seeds), 1)
             per_seed.setdefault(method, {})[task] = {
                 int(seed): episodes[i * n:(i + 1) * n] for i, seed in enumerate(seeds)}
-    return per_seed, dict(previous.get("timings_s", {}))
+    return per_seed
+
+
+def method_setting(setting: dict[str, Any], method: str) -> dict[str, Any]:
+    """The part of a folder's setting that ``method``'s episodes depend on."""
+    keep = {"episodes", "max_episode_steps"}
+    if method != "stock":
+        keep |= {"steps", "expert_episodes"}
+    if method == "reprdice":
+        keep |= {"aux_episodes", "representation", "reprdice_overrides"}
+    if method == "valuedice":
+        keep |= {"valuedice_overrides"}
+    return {k: v for k, v in setting.items() if k in keep}
+
+
+def pooled_results(folders: list[Path]) -> PerSeed:
+    """The episodes of several ``--out`` folders by method, task and seed, to table together.
+
+    A method's seeds may come from several folders only if they were made with the same
+    setting (what that method depends on), else ValueError. A (method, task, seed) in two
+    folders (the stock controller, evaluated in each) counts once, from the first; where
+    the two differ, a line on stderr says by how much."""
+    pooled: PerSeed = {}
+    made_with: dict[str, tuple[Path, dict[str, Any]]] = {}  # method -> first folder, setting
+    found_in: dict[tuple[str, str, int], Path] = {}
+    for folder in folders:
+        path = folder / "results.json" if folder.is_dir() else folder
+        if not path.is_file():
+            raise ValueError(f"{folder}: no results.json")
+        previous = _read(path)
+        if "setting" not in previous:
+            raise ValueError(f"{path}: written before settings were recorded, and its args "
+                             "do not say what they were")
+        for method, per_task in _by_seed(previous).items():
+            mine = method_setting(previous["setting"], method)
+            first, theirs = made_with.setdefault(method, (path, mine))
+            if theirs != mine:
+                changed = ", ".join(f"{k} {theirs.get(k)!r} / {v!r}" for k, v in mine.items()
+                                    if theirs.get(k) != v)
+                raise ValueError(f"{METHODS.get(method, method)} in {first} and {path} was "
+                                 f"made with other settings: {changed}")
+            for task, by_seed in per_task.items():
+                for seed, episodes in by_seed.items():
+                    known = pooled.setdefault(method, {}).setdefault(task, {}).get(seed)
+                    if known is None:
+                        pooled[method][task][seed] = episodes
+                        found_in[(method, task, seed)] = path
+                    elif known != episodes:
+                        # The same run evaluated twice (the stock controller in every
+                        # folder): machines differ in the last bits, which a fall or a
+                        # stumble can grow. Each seed counts once, from its first folder.
+                        gap = max((abs(a[k] - b[k]) for a, b in zip(known, episodes)
+                                   for k in a if k in b), default=float("nan"))
+                        print(f"go2 benchmark: {METHODS.get(method, method)} {task} seed "
+                              f"{seed} is in {found_in[(method, task, seed)]} and {path}, "
+                              f"{len(known)} / {len(episodes)} episodes differing by up to "
+                              f"{gap:.3g}; using the first", file=sys.stderr)
+    return pooled
 
 
 def _legacy_setting(args: dict[str, str]) -> dict[str, Any] | None:
@@ -526,8 +601,30 @@ def flatten(per_seed: PerSeed) -> tuple[dict[str, dict[str, list[dict[str, float
     return results, seeds
 
 
+def report(per_seed: PerSeed) -> tuple[dict[str, dict[str, list[dict[str, float]]]],
+                                        list[str], str, list[str]]:
+    """(episodes by method and task, tasks, the table, the target checks and per-seed
+    lines) of ``per_seed``."""
+    results, seeds = flatten(per_seed)
+    tasks = [t for t in COMMANDS if any(t in per_task for per_task in results.values())]
+    notes = (target_checks(results) + falls_by_seed(results, seeds)
+             + gait_by_seed(results, seeds))
+    return results, tasks, format_table(results, tasks), notes
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.table_from:
+        try:
+            pooled = pooled_results(args.table_from)
+        except ValueError as error:
+            print(f"go2 benchmark: {error}", file=sys.stderr)
+            return 2
+        _, _, table, notes = report(pooled)
+        print(table)
+        for note in notes:
+            print(f"- {note}")
+        return 0
     from reprdice.algos import ALGORITHMS
     from reprdice.data.io import atomic_write
     from reprdice.envs.go2.stock import stock_controller
@@ -580,11 +677,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{METHODS[method]:14s} {task:9s} " + "  ".join(
                 f"{k}={stats[k]['mean']:.3f}" for k in METRICS), flush=True)
 
-    results, seeds = flatten(per_seed)
-    tasks = [t for t in COMMANDS if any(t in per_task for per_task in results.values())]
-    table = format_table(results, tasks)
-    notes = (target_checks(results) + falls_by_seed(results, seeds)
-             + gait_by_seed(results, seeds))
+    results, tasks, table, notes = report(per_seed)
+    seeds = flatten(per_seed)[1]
     total = time.perf_counter() - started
     print()
     print(table)

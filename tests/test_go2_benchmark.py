@@ -253,3 +253,48 @@ def test_a_representation_template_gives_each_seed_its_own_and_is_checked_first(
     # Only ReprValueDICE reads it: a call without it does not check it.
     assert module.parse_args(["--tasks", "go2-trot", "--seeds", "2", "--methods", "stock", "bc",
                               "--representation", template]).representation == template
+
+
+def test_table_from_pools_earlier_folders_each_seed_once(tmp_path, capsys):
+    module = load_benchmark()
+    metrics = ("base_height_cm", "air_time_pct", "front_force_pct", "lin_vel_error",
+               "yaw_rate_error", "heading_drift_deg", "fell")
+
+    def episodes(height: float) -> list[dict[str, float]]:
+        return [{**dict.fromkeys(metrics, 0.0), "base_height_cm": height + d} for d in (0, 0.2)]
+
+    def folder(name: str, setting: dict, seed: int, stock: float, learned: float) -> Path:
+        path = tmp_path / name
+        path.mkdir()
+        (path / "results.json").write_text(json.dumps({
+            "setting": setting, "seeds": {m: {"go2-walk": [seed]} for m in ("stock", "valuedice")},
+            "episodes": {"stock": {"go2-walk": episodes(stock)},
+                         "valuedice": {"go2-walk": episodes(learned)}}}))
+        return path
+
+    setting = module.result_setting(module.parse_args(["--steps", "300", "--episodes", "2"]))
+    # Seed 0 and seed 1 of one setting, from two calls; the second folder also re-evaluated
+    # the stock controller's seed 0, a little differently (another machine).
+    first = folder("a", setting, 0, stock=30.0, learned=30.1)
+    second = folder("b", setting, 1, stock=31.0, learned=31.1)
+    data = json.loads((second / "results.json").read_text())
+    data["seeds"]["stock"]["go2-walk"] = [1, 0]
+    data["episodes"]["stock"]["go2-walk"] += episodes(30.001)
+    (second / "results.json").write_text(json.dumps(data))
+
+    pooled = module.pooled_results([first, second])
+    assert sorted(pooled["valuedice"]["go2-walk"]) == [0, 1]
+    assert pooled["stock"]["go2-walk"][0] == episodes(30.0)  # once, from the first folder
+    assert "Stock (target) go2-walk seed 0" in capsys.readouterr().err
+
+    assert module.main(["--table-from", str(first), str(second)]) == 0
+    out = capsys.readouterr().out
+    assert "| ValueDICE | go2-walk | 30.70 ± 0.51 |" in out  # seeds 0 and 1, 4 episodes
+    assert "ValueDICE go2-walk gait std off by seed" in out
+
+    # A method's seeds from another setting are not pooled with these.
+    other = folder("c", {**setting, "steps": 900}, 2, stock=30.0, learned=30.0)
+    with pytest.raises(ValueError, match="ValueDICE in .* was made with other settings: steps 300"):
+        module.pooled_results([first, other])
+    assert module.main(["--table-from", str(first), str(tmp_path / "nowhere")]) == 2
+    assert "nowhere: no results.json" in capsys.readouterr().err
