@@ -602,14 +602,15 @@ def flatten(per_seed: PerSeed) -> tuple[dict[str, dict[str, list[dict[str, float
 
 
 def report(per_seed: PerSeed) -> tuple[dict[str, dict[str, list[dict[str, float]]]],
-                                        list[str], str, list[str]]:
-    """(episodes by method and task, tasks, the table, the target checks and per-seed
-    lines) of ``per_seed``."""
+                                        dict[str, dict[str, list[int]]], list[str], str,
+                                        list[str]]:
+    """(episodes by method and task, the seeds behind them, tasks, the table, the target
+    checks and per-seed lines) of ``per_seed``."""
     results, seeds = flatten(per_seed)
     tasks = [t for t in COMMANDS if any(t in per_task for per_task in results.values())]
     notes = (target_checks(results) + falls_by_seed(results, seeds)
              + gait_by_seed(results, seeds))
-    return results, tasks, format_table(results, tasks), notes
+    return results, seeds, tasks, format_table(results, tasks), notes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -620,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as error:
             print(f"go2 benchmark: {error}", file=sys.stderr)
             return 2
-        _, _, table, notes = report(pooled)
+        *_, table, notes = report(pooled)
         print(table)
         for note in notes:
             print(f"- {note}")
@@ -677,8 +678,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{METHODS[method]:14s} {task:9s} " + "  ".join(
                 f"{k}={stats[k]['mean']:.3f}" for k in METRICS), flush=True)
 
-    results, tasks, table, notes = report(per_seed)
-    seeds = flatten(per_seed)[1]
+    results, seeds, tasks, table, notes = report(per_seed)
     total = time.perf_counter() - started
     print()
     print(table)

@@ -31,6 +31,11 @@ function el(tag, attrs = {}, ...children) {
   return node;
 }
 
+// A pretrain job's --set list as [field, value] pairs; a value may itself hold "=".
+function setPairs(items) {
+  return (items || []).map((item) => { const at = item.indexOf("="); return at < 0 ? [item, ""] : [item.slice(0, at), item.slice(at + 1)]; });
+}
+
 function statusBadge(status) { return el("span", { class: `status ${status}` }, status); }
 
 function fmtTime(iso) {

@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import dataclasses
+import functools
 import inspect
 import re
 import textwrap
@@ -180,9 +181,12 @@ class ConfigField:
         return out
 
 
+@functools.cache
 def _attribute_docs(cls: type) -> dict[str, str]:
     # Dataclass fields carry no docs at run time; read the string literal written under each
     # annotated field in the class body (base classes first, so a subclass may redefine).
+    # Cached: the source does not change while the process runs, and every
+    # /api/algorithms request would parse it again. Callers only read the dict.
     docs: dict[str, str] = {}
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):
