@@ -104,6 +104,7 @@ class Job:
     expert_dataset: str | None = None
     setting: str | None = None  # pretrain jobs: the representation setting
     overrides: tuple[tuple[str, str], ...] = ()  # train jobs: --set FIELD=VALUE of the algo
+    expert_episodes: int = 1  # demonstrations imitated (and pre-trained on)
 
 
 def representation_config(budget: Budget, setting: str) -> "RepresentationConfig":
@@ -127,16 +128,17 @@ def stale_representation(directory: Path, wanted: "RepresentationConfig") -> lis
     return sorted(name for name, value in current.items() if saved.get(name, object()) != value)
 
 
-def expert_episodes(task: str) -> int:
-    return EXPERT_EPISODES.get(task, 1)
+def expert_episodes(task: str, override: int | None = None) -> int:
+    """The paper's demonstration count of ``task`` (1, 3 for Ant), or ``override``."""
+    return override or EXPERT_EPISODES.get(task, 1)
 
 
-def medium_subset(task: str, root: Path, medium_dataset: str | None) -> str:
-    """The first 40x-expert medium episodes as a dataset file of their own (made once)."""
+def medium_subset(task: str, root: Path, medium_dataset: str | None, experts: int) -> str:
+    """The first 40x-``experts`` medium episodes as a dataset file of their own (made once)."""
     from reprdice.data import load_dataset, save_dataset
     from reprdice.experts.collect import ensure_dataset
 
-    count = MEDIUM_FACTOR * expert_episodes(task)
+    count = MEDIUM_FACTOR * experts
     path = root / "data" / task / f"medium_{count}ep.npz"
     if not path.exists():
         source = medium_dataset or str(ensure_dataset(task, "medium"))
@@ -168,7 +170,9 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
     for task in args.tasks:
         if args.expert_dataset is None:
             ensure_dataset(task, "expert")  # here, not raced by parallel workers
-        medium = medium_subset(task, root, args.medium_dataset) if "2" in args.experiments else None
+        experts = expert_episodes(task, args.expert_episodes)
+        medium = (medium_subset(task, root, args.medium_dataset, experts)
+                  if "2" in args.experiments else None)
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             for experiment, algo, uses_medium, setting in GRID:
                 if experiment not in args.experiments or (args.algos and algo not in args.algos):
@@ -181,16 +185,18 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
                         continue
                     pretrains.append(Job("pretrain", task, seed, representation,
                                          medium=medium if uses_medium else None,
-                                         expert_dataset=args.expert_dataset, setting=setting))
+                                         expert_dataset=args.expert_dataset, setting=setting,
+                                         expert_episodes=experts))
                 out = root / f"experiment{experiment}" / task / algo / f"seed{seed}"
                 trains.append(Job("train", task, seed, str(out), algo,
                                   medium if uses_medium else None, representation,
                                   args.expert_dataset,
-                                  overrides=tuple(sorted(args.overrides.get(algo, {}).items()))))
-    clashes = clashing_runs(trains, budget)
+                                  overrides=tuple(sorted(args.overrides.get(algo, {}).items())),
+                                  expert_episodes=experts))
+    clashes = clashing_runs(trains, budget) + clashing_representations(pretrains)
     if clashes:
-        raise ValueError("the grid holds runs made with other --set values; use another "
-                         "--out:\n  " + "\n  ".join(clashes))
+        raise ValueError("the grid holds runs made with other --set or --expert-episodes "
+                         "values; use another --out:\n  " + "\n  ".join(clashes))
     done_pretrain = [j for j in pretrains if not Path(j.out, "representation.json").exists()]
     done_train = [j for j in trains if not Path(j.out, "summary.json").exists()
                   or (args.rerun_stale and run_is_stale(Path(j.out), budget))]
@@ -218,7 +224,7 @@ def run_config(job: Job, budget: Budget) -> "RunConfig":
 
     aux = (job.medium,) if job.medium else ()
     return RunConfig(algo=job.algo, task=job.task, out=job.out,
-                     expert_episodes=expert_episodes(job.task), steps=budget.steps,
+                     expert_episodes=job.expert_episodes, steps=budget.steps,
                      seed=job.seed, expert_dataset=job.expert_dataset, aux_datasets=aux,
                      representation=job.representation, eval_every=budget.eval_every,
                      eval_episodes=budget.eval_episodes,
@@ -274,9 +280,28 @@ def clashing_runs(jobs: list[Job], budget: Budget) -> list[str]:
     for job in jobs:
         if job.kind != "train" or not Path(job.out, "summary.json").exists():
             continue
-        saved = json.loads(Path(job.out, "config.json").read_text())["run"].get("algo_config", {})
+        saved_run = json.loads(Path(job.out, "config.json").read_text())["run"]
+        saved = saved_run.get("algo_config", {})
         if saved != run_config(job, budget).algo_config:
             clashes.append(f"{job.out} (made with {saved or 'no overrides'})")
+        elif saved_run.get("expert_episodes", 1) != job.expert_episodes:
+            clashes.append(f"{job.out} (made on {saved_run.get('expert_episodes', 1)} "
+                           f"demonstration(s), not {job.expert_episodes})")
+    return clashes
+
+
+def clashing_representations(jobs: list[Job]) -> list[str]:
+    """Finished grid representations pre-trained on another number of demonstrations than
+    ``jobs`` ask for (their config matches, so only the provenance tells them apart)."""
+    clashes = []
+    for job in dict.fromkeys(jobs):
+        meta = Path(job.out) / "representation.json"
+        if not meta.exists():
+            continue
+        saved = json.loads(meta.read_text()).get("provenance", {}).get("expert_episodes")
+        if saved is not None and saved != job.expert_episodes:
+            clashes.append(f"{job.out} (pre-trained on {saved} demonstration(s), "
+                           f"not {job.expert_episodes})")
     return clashes
 
 
@@ -292,7 +317,7 @@ def execute(job: Job, budget: Budget) -> str:
     started = time.perf_counter()
     aux = (job.medium,) if job.medium else ()
     if job.kind == "pretrain":
-        data = load_imitation_data(job.task, expert_episodes(job.task), job.expert_dataset, aux)
+        data = load_imitation_data(job.task, job.expert_episodes, job.expert_dataset, aux)
         config = representation_config(budget, job.setting)
         # An interrupted pre-training resumes from its checkpoint, as runs do.
         sink = JsonlSink(Path(job.out) / "metrics.jsonl", resume_step=interrupted_step(job.out))
@@ -552,6 +577,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="override a field of one algorithm's config in every run of the "
                              "grid, e.g. --set bc.lr=1e-5, or of the grid's representations, "
                              "e.g. --set representation.steps=0 (repeatable; needs --out)")
+    parser.add_argument("--expert-episodes", type=int, default=None, metavar="N",
+                        help="demonstrations to imitate on every task instead of the paper's "
+                             "1 (3 for Ant); experiment 2 then adds 40N medium ones "
+                             "(needs --out)")
     parser.add_argument("--table-only", action="store_true", help="run nothing, report")
     parser.add_argument("--rerun-stale", action="store_true",
                         help="run again the finished runs made with another config than the "
@@ -568,6 +597,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     if args.overrides and args.out is None:
         parser.error("--set needs --out: a grid with overrides lives apart from the default one")
+    if args.expert_episodes is not None and (args.expert_episodes < 1 or args.out is None):
+        parser.error("--expert-episodes needs a count of at least 1 and --out: a grid on "
+                     "other demonstrations lives apart from the default one")
     if (args.expert_dataset or args.medium_dataset) and len(args.tasks) != 1:
         parser.error("--expert-dataset / --medium-dataset need exactly one --tasks")
     budget = with_representation_overrides(BUDGETS[args.budget], args.overrides)

@@ -309,7 +309,8 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
     args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
                               experiments=["1", "2"], algos=["reprdice"], expert_dataset=str(expert),
-                              medium_dataset=str(medium), rerun_stale=False, overrides={})
+                              medium_dataset=str(medium), rerun_stale=False, overrides={},
+                              expert_episodes=None)
     jobs = reproduce.plan(args, tmp_path)
     # Experiment 1's representation is finished and current, so only its run is left;
     # experiment 2's is stale, so neither it nor its run is scheduled.
@@ -337,7 +338,7 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     def args(overrides):
         return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=2, first_seed=0,
                                   experiments=["1"], algos=["bc"], expert_dataset=str(expert), medium_dataset=None,
-                                  rerun_stale=False, overrides=overrides)
+                                  rerun_stale=False, overrides=overrides, expert_episodes=None)
 
     jobs = reproduce.plan(args({"bc": {"lr": "1e-5"}}), tmp_path)
     assert [job.seed for job in jobs] == [0, 1]
@@ -389,7 +390,8 @@ def test_representation_overrides_reach_the_grid_representations(tmp_path):
     save_dataset(linear_system_episodes(1, 60, seed=0), expert)
     args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
                               experiments=["1"], algos=["reprdice"], expert_dataset=str(expert),
-                              medium_dataset=None, rerun_stale=False, overrides=overrides)
+                              medium_dataset=None, rerun_stale=False, overrides=overrides,
+                              expert_episodes=None)
     assert reproduce.plan(args, tmp_path) == []
     # The reprdice run itself gets only its own algorithm's overrides.
     made.joinpath("representation.json").unlink()
@@ -403,6 +405,60 @@ def test_reproduce_refuses_overrides_without_their_own_grid():
                             timeout=120)
     assert result.returncode == 2
     assert "--set needs --out" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_grid_on_more_demonstrations_reaches_every_job_and_keeps_apart(tmp_path):
+    import argparse
+    import json
+
+    reproduce = _load_benchmark("reproduce")
+    expert, medium = tmp_path / "expert.npz", tmp_path / "medium.npz"
+    save_dataset(linear_system_episodes(4, 30, seed=0), expert)
+    save_dataset(linear_system_episodes(80, 20, seed=1, expert=False, terminate_first=False), medium)
+
+    def args(count):
+        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+                                  experiments=["1", "2"], algos=["reprdice"],
+                                  expert_dataset=str(expert), medium_dataset=str(medium),
+                                  rerun_stale=False, overrides={}, expert_episodes=count)
+
+    jobs = reproduce.plan(args(2), tmp_path)
+    assert [job.expert_episodes for job in jobs] == [2] * 4  # two pre-trainings, two runs
+    train = [job for job in jobs if job.kind == "train"]
+    assert {reproduce.run_config(job, reproduce.BUDGETS["tiny"]).expert_episodes
+            for job in train} == {2}
+    # Experiment 2 adds 40x the demonstrations in medium episodes.
+    assert {job.medium for job in train} == {None, str(tmp_path / "data" / "hopper" / "medium_80ep.npz")}
+    # Without the flag, the paper's count (1 on Hopper) and its own 40-episode medium subset.
+    assert {job.expert_episodes for job in reproduce.plan(args(None), tmp_path)} == {1}
+    # A representation or a finished run on another count is refused, not reused or tabled.
+    pretrain = next(job for job in jobs if job.kind == "pretrain")
+    Path(pretrain.out).mkdir(parents=True)
+    from dataclasses import asdict
+    setting = Path(pretrain.out).parts[-2]
+    config = json.loads(json.dumps(asdict(reproduce.representation_config(
+        reproduce.BUDGETS["tiny"], setting))))
+    Path(pretrain.out, "representation.json").write_text(json.dumps(
+        {"config": config, "provenance": {"expert_episodes": 2}}))
+    with pytest.raises(ValueError, match="pre-trained on 2 demonstration\\(s\\), not 1"):
+        reproduce.plan(args(None), tmp_path)
+    Path(pretrain.out, "representation.json").unlink()
+    run = Path(train[0].out)
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text("{}")
+    (run / "config.json").write_text(json.dumps({"run": {"algo_config": {"batch_size": 64},
+                                                         "expert_episodes": 2}}))
+    assert train[0] not in reproduce.plan(args(2), tmp_path)  # finished, the grid's own
+    with pytest.raises(ValueError, match="made on 2 demonstration\\(s\\), not 1"):
+        reproduce.plan(args(None), tmp_path)
+
+
+def test_reproduce_refuses_more_demonstrations_without_their_own_grid():
+    result = subprocess.run([sys.executable, "benchmarks/reproduce.py", "--expert-episodes", "10",
+                             "--table-only"], cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2
+    assert "--expert-episodes needs" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
