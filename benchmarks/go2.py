@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from reprdice.envs.go2 import COMMANDS, DATA_EPISODES
-from reprdice.envs.go2.metrics import METRICS
+from reprdice.envs.go2.metrics import METRICS, SPREADS
 from reprdice.paths import runs_dir
 
 METHODS = {"stock": "Stock (target)", "reprdice": "ReprValueDICE", "valuedice": "ValueDICE",
@@ -335,17 +335,47 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
         stock, learned = aggregate(results["stock"][task]), aggregate(learned_episodes)
         notes.append(f"{task}: {name} falls per episode: {learned['fell']['mean']:.2f} "
                      "(target 0)")
+        spreads = within_episode_spread(results["stock"][task])
         for k in GAIT:
             gap = abs(learned[k]["mean"] - stock[k]["mean"])
+            within = (f"; {std_off(gap, spreads[k])} of its within-episode spread "
+                      f"{spreads[k]:.3f}" if k in spreads else "")
             notes.append(f"{task}: {name} {LABELS[k]}: |{learned[k]['mean']:.3f} - "
                          f"{stock[k]['mean']:.3f}| = {gap:.3f} "
                          f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
-                         f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std)")
+                         f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std{within})")
         for k in ("lin_vel_error", "yaw_rate_error"):
             ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
             notes.append(f"{task}: {name} {LABELS[k]}: {ratio:.2f}x the stock controller's "
                          "(target <= 1.5x)")
     return notes
+
+
+def within_episode_spread(episodes: list[dict[str, float]]) -> dict[str, float]:
+    """Gait metric -> the mean over ``episodes`` of its spread within each episode
+    (:data:`reprdice.envs.go2.metrics.SPREADS`), for the metrics every episode has it for
+    (episodes recorded before session 24 have none)."""
+    return {k: float(np.mean([e[spread] for e in episodes])) for k, spread in SPREADS.items()
+            if episodes and all(spread in e for e in episodes)}
+
+
+def format_spread_table(results: dict[str, dict[str, list[dict[str, float]]]],
+                        tasks: list[str]) -> str:
+    """Each method's within-episode spread of the gait signals, mean over its episodes, per
+    task: beside the between-episode std of the main table, the scale a gait visibly
+    varies on. Empty when no episodes have it."""
+    lines = []
+    for method, per_task in results.items():
+        for task in tasks:
+            spreads = within_episode_spread(per_task.get(task, []))
+            if len(spreads) == len(GAIT):
+                lines.append(f"| {METHODS[method]} | {task} | "
+                             + " | ".join(f"{spreads[k]:.2f}" for k in GAIT) + " |")
+    if not lines:
+        return ""
+    header = ("| within-episode spread | task | " + " | ".join(LABELS[k] for k in GAIT)
+              + " |")
+    return "\n".join([header, "|" + "---|" * (len(GAIT) + 2), *lines])
 
 
 def std_off(gap: float, std: float) -> str:
@@ -610,7 +640,9 @@ def report(per_seed: PerSeed) -> tuple[dict[str, dict[str, list[dict[str, float]
     tasks = [t for t in COMMANDS if any(t in per_task for per_task in results.values())]
     notes = (target_checks(results) + falls_by_seed(results, seeds)
              + gait_by_seed(results, seeds))
-    return results, seeds, tasks, format_table(results, tasks), notes
+    table = format_table(results, tasks)
+    spread_table = format_spread_table(results, tasks)
+    return results, seeds, tasks, table + ("\n\n" + spread_table if spread_table else ""), notes
 
 
 def main(argv: list[str] | None = None) -> int:

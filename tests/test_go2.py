@@ -181,6 +181,31 @@ def test_gait_metrics_on_a_hand_built_contact_sequence():
     assert "heading_drift_deg" not in summary  # measured for one episode only
 
 
+def test_gait_spreads_within_an_episode_on_a_hand_built_sequence():
+    # 50 warm-up steps, then two seconds: the trunk alternates between 30 and 32 cm (std
+    # 1 cm); every foot is down for the first second and up for the second (windows of 0 and
+    # 100 % air time: std 50); with contact, the front feet carry the whole load on even
+    # steps (a front foot's share 50 %) and half of it on odd ones (25 %): std 12.5.
+    steps = 150
+    height = np.where(np.arange(steps) % 2 == 0, 0.30, 0.32)
+    contact = np.ones((steps, 4), bool)
+    contact[100:] = False
+    force = np.zeros((steps, 4))
+    force[:100, :2] = 40.0
+    force[1:100:2, 2:] = 40.0
+    still = np.zeros((steps, 3))
+    metrics = gait_metrics(height, contact, force, still, still, fell=False, dt=CONTROL_DT,
+                           warmup_s=1.0)
+    assert metrics["base_height_spread_cm"] == pytest.approx(1.0)
+    assert metrics["air_time_spread_pct"] == pytest.approx(50.0)
+    assert metrics["front_force_pct"] == pytest.approx(37.5)
+    assert metrics["front_force_spread_pct"] == pytest.approx(12.5)
+    # Under one whole window of air time: no spread measured, not a crash.
+    short = gait_metrics(height[:70], contact[:70], force[:70], still[:70], still[:70],
+                         fell=True, dt=CONTROL_DT, warmup_s=1.0)
+    assert short["air_time_spread_pct"] == 0.0
+
+
 def test_yaw_of_quaternions():
     from reprdice.envs.go2.metrics import yaw_of
 

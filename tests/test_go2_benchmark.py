@@ -28,6 +28,7 @@ def test_quick_benchmark_writes_table_plots_and_rollouts(tmp_path, capsys):
     assert module.main(["--quick", "--out", str(out), "--methods", "stock", "bc"]) == 0
     printed = capsys.readouterr()
     assert "| Stock (target) | go2-walk |" in printed.out and "| BC | go2-walk |" in printed.out
+    assert "| within-episode spread | task |" in printed.out
     results = json.loads((out / "results.json").read_text())
     assert len(results["episodes"]["stock"]["go2-walk"]) == 2
     assert results["seeds"] == {"stock": {"go2-walk": [0]}, "bc": {"go2-walk": [0]}}
@@ -184,6 +185,36 @@ def test_targets_are_checked_task_by_task_not_pooled():
     results["bc"] = {"go2-trot": [episode(27.82, 34.0), episode(27.82, 34.0)]}
     assert ("go2-trot: BC base height (cm): |27.820 - 27.820| = 0.000 <= stock std 0.010 "
             "(0.00 std)") in module.target_checks(results)
+
+
+def test_gaps_are_also_measured_against_the_stock_gait_spread_within_an_episode():
+    module = load_benchmark()
+    spreads = ("base_height_spread_cm", "air_time_spread_pct", "front_force_spread_pct")
+
+    def episode(height: float, height_spread: float | None) -> dict[str, float]:
+        gait = {"base_height_cm": height, "air_time_pct": 34.0, "front_force_pct": 24.0,
+                "lin_vel_error": 0.1, "yaw_rate_error": 0.1, "heading_drift_deg": 1.0,
+                "fell": 0.0}
+        if height_spread is not None:
+            gait.update(dict(zip(spreads, (height_spread, 1.0, 2.0))))
+        return gait
+    # Between episodes the stock height varies by 0.01 cm, within one by 0.1 and 0.3 (mean
+    # 0.2): a trot 0.03 cm low is 3 std off, and 0.15 of the spread.
+    results = {"stock": {"go2-trot": [episode(27.81, 0.1), episode(27.83, 0.3)]},
+               "reprdice": {"go2-trot": [episode(27.79, 0.5), episode(27.79, 0.5)]}}
+    notes = module.target_checks(results)
+    assert ("go2-trot: ReprValueDICE base height (cm): |27.790 - 27.820| = 0.030 > stock std "
+            "0.010 (3.00 std; 0.15 of its within-episode spread 0.200)") in notes
+    table = module.format_spread_table(results, ["go2-trot"])
+    assert "| Stock (target) | go2-trot | 0.20 | 1.00 | 2.00 |" in table
+    assert "| ReprValueDICE | go2-trot | 0.50 | 1.00 | 2.00 |" in table
+    # Episodes recorded before the spreads were measured: the checks as before, no table.
+    results["stock"]["go2-trot"][0] = episode(27.81, None)
+    assert ("go2-trot: ReprValueDICE base height (cm): |27.790 - 27.820| = 0.030 > stock std "
+            "0.010 (3.00 std)") in module.target_checks(results)
+    assert "| Stock (target)" not in module.format_spread_table(results, ["go2-trot"])
+    assert module.format_spread_table({"stock": {"go2-trot": [episode(27.8, None)]}},
+                                      ["go2-trot"]) == ""
 
 
 def test_gait_is_compared_seed_by_seed_with_the_same_seeds_stock_episodes():

@@ -18,6 +18,20 @@ Per episode, from the environment's step ``info``s (50 Hz samples), after a warm
 - ``fell``: 1 if the episode ended in a fall, else 0 (its mean over episodes is falls per
   episode).
 
+And how much each gait signal varies *within* the episode (:data:`SPREADS`), the scale at
+which a gait visibly changes:
+
+- ``base_height_spread_cm``: std over steps of the trunk height, cm;
+- ``air_time_spread_pct``: std over the episode's whole ``SPREAD_WINDOW_S`` windows of
+  each window's air time, %;
+- ``front_force_spread_pct``: std over the steps with contact of the front-foot share, %.
+
+A simulated controller repeats itself from episode to episode far more closely than it
+holds its gait within one: the stock trot's height varies by 0.006 cm between episodes and
+0.13 cm within one (go2-walk 0.06 against 0.76 cm). The paper's Table 2 gives the stock
+controller +-2.2 cm, 3.3 % and 12.2 %, the size of these spreads, not of the
+between-episode std; it does not say which it is.
+
 :func:`summarize` turns per-episode metrics into mean and std over episodes.
 """
 
@@ -35,6 +49,12 @@ FRONT_FEET = (0, 1)
 """FR and FL in the environment's foot order (FR, FL, RR, RL)."""
 METRICS = ("base_height_cm", "air_time_pct", "front_force_pct", "lin_vel_error",
            "yaw_rate_error", "heading_drift_deg", "fell")
+SPREADS = {"base_height_cm": "base_height_spread_cm", "air_time_pct": "air_time_spread_pct",
+           "front_force_pct": "front_force_spread_pct"}
+"""Gait metric -> the per-episode metric of its spread within the episode."""
+SPREAD_WINDOW_S = 1.0
+"""Air time is a share of feet: per step it only takes the values 0, 25, ... 100 %, so its
+spread is taken between windows this long (a few gait cycles)."""
 
 
 def gait_metrics(base_height: np.ndarray, foot_contact: np.ndarray, foot_force: np.ndarray,
@@ -59,7 +79,12 @@ def gait_metrics(base_height: np.ndarray, foot_contact: np.ndarray, foot_force: 
     total = force.sum(axis=1)
     loaded = total > 0
     front = force[:, list(FRONT_FEET)].sum(axis=1) / len(FRONT_FEET)
-    front_share = 100.0 * float(np.mean(front[loaded] / total[loaded])) if loaded.any() else 0.0
+    shares = 100.0 * front[loaded] / total[loaded]
+    front_share = float(np.mean(shares)) if loaded.any() else 0.0
+    per_window = max(1, int(round(SPREAD_WINDOW_S / dt)))
+    whole = len(contact) // per_window * per_window
+    window_air = (100.0 * (1.0 - contact[:whole].reshape(-1, per_window, contact.shape[1])
+                           .mean(axis=(1, 2))) if whole else np.zeros(1))
     lin_error = np.linalg.norm(velocity[:, :2] - command[:, :2], axis=1)
     yaw_error = velocity[:, 2] - command[:, 2]
     metrics = {
@@ -68,6 +93,9 @@ def gait_metrics(base_height: np.ndarray, foot_contact: np.ndarray, foot_force: 
         "front_force_pct": front_share,
         "lin_vel_error": float(np.sqrt(np.mean(lin_error ** 2))),
         "yaw_rate_error": float(np.sqrt(np.mean(yaw_error ** 2))),
+        "base_height_spread_cm": 100.0 * float(base_height[window].std()),
+        "air_time_spread_pct": float(window_air.std()),
+        "front_force_spread_pct": float(shares.std()) if loaded.any() else 0.0,
     }
     if yaw is not None:
         heading = np.unwrap(np.asarray(yaw, dtype=np.float64).reshape(-1))[window]
