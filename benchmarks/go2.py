@@ -321,6 +321,12 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
     """The issue's targets (set for ReprValueDICE) checked for every trained method against
     the stock controller, task by task, over all seeds' episodes.
 
+    Each gait gap is measured against two scales of the stock gait: its std between
+    episodes (the table's), and, where the episodes carry it, its spread within an episode
+    (:func:`within_episode_spread`). In simulation the first is 5-100 times the smaller
+    (go2-trot height: 0.006 against 0.13 cm); the paper's own stock figures (+-2.2 cm,
+    3.3 %, 12.2 %) are of the size of the second.
+
     Not pooled over tasks: the stock std over the three tasks is mostly the gap between them
     (2.5 cm of height, 25 points of air time), so a pooled check passes a gait that misses on
     one task by several of that task's own standard deviations (go2-trot, sessions 14-18).
@@ -338,12 +344,13 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
         spreads = within_episode_spread(results["stock"][task])
         for k in GAIT:
             gap = abs(learned[k]["mean"] - stock[k]["mean"])
-            within = (f"; {std_off(gap, spreads[k])} of its within-episode spread "
-                      f"{spreads[k]:.3f}" if k in spreads else "")
+            within = (f"; {'<=' if gap <= spreads[k] else '>'} stock within-episode spread "
+                      f"{spreads[k]:.3f} ({std_off(gap, spreads[k])} of it)"
+                      if k in spreads else "")
             notes.append(f"{task}: {name} {LABELS[k]}: |{learned[k]['mean']:.3f} - "
                          f"{stock[k]['mean']:.3f}| = {gap:.3f} "
                          f"{'<=' if gap <= stock[k]['std'] else '>'} stock std "
-                         f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std{within})")
+                         f"{stock[k]['std']:.3f} ({std_off(gap, stock[k]['std'])} std){within}")
         for k in ("lin_vel_error", "yaw_rate_error"):
             ratio = learned[k]["mean"] / max(stock[k]["mean"], 1e-9)
             notes.append(f"{task}: {name} {LABELS[k]}: {ratio:.2f}x the stock controller's "

@@ -204,7 +204,12 @@ def test_gaps_are_also_measured_against_the_stock_gait_spread_within_an_episode(
                "reprdice": {"go2-trot": [episode(27.79, 0.5), episode(27.79, 0.5)]}}
     notes = module.target_checks(results)
     assert ("go2-trot: ReprValueDICE base height (cm): |27.790 - 27.820| = 0.030 > stock std "
-            "0.010 (3.00 std; 0.15 of its within-episode spread 0.200)") in notes
+            "0.010 (3.00 std); <= stock within-episode spread 0.200 (0.15 of it)") in notes
+    # 0.5 cm low is beyond both.
+    far = {**results, "bc": {"go2-trot": [episode(27.32, 0.5), episode(27.32, 0.5)]}}
+    assert ("go2-trot: BC base height (cm): |27.320 - 27.820| = 0.500 > stock std 0.010 "
+            "(50.00 std); > stock within-episode spread 0.200 (2.50 of it)"
+            ) in module.target_checks(far)
     table = module.format_spread_table(results, ["go2-trot"])
     assert "| Stock (target) | go2-trot | 0.20 | 1.00 | 2.00 |" in table
     assert "| ReprValueDICE | go2-trot | 0.50 | 1.00 | 2.00 |" in table
