@@ -399,12 +399,16 @@ def test_representation_overrides_reach_the_grid_representations(tmp_path):
     assert (pretrain_job.kind, train_job.overrides) == ("pretrain", (("actor_lr", "1e-4"),))
 
 
-def test_reproduce_refuses_overrides_without_their_own_grid():
-    result = subprocess.run([sys.executable, "benchmarks/reproduce.py", "--set", "bc.lr=1e-5",
-                             "--table-only"], cwd=ROOT, capture_output=True, text=True,
-                            timeout=120)
+@pytest.mark.parametrize("option, refusal", [
+    (["--set", "bc.lr=1e-5"], "--set needs --out"),
+    (["--expert-episodes", "10"], "--expert-episodes needs"),
+    (["--expert-episodes", "0", "--out", "unused"], "--expert-episodes needs a count")])
+def test_reproduce_refuses_a_changed_grid_without_its_own_folder(option, refusal):
+    # A grid of other overrides or demonstration counts would mix with the default one.
+    result = subprocess.run([sys.executable, "benchmarks/reproduce.py", *option, "--table-only"],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
-    assert "--set needs --out" in result.stderr and "Traceback" not in result.stderr
+    assert refusal in result.stderr and "Traceback" not in result.stderr
 
 
 def test_grid_on_more_demonstrations_reaches_every_job_and_keeps_apart(tmp_path):
@@ -451,14 +455,6 @@ def test_grid_on_more_demonstrations_reaches_every_job_and_keeps_apart(tmp_path)
     assert train[0] not in reproduce.plan(args(2), tmp_path)  # finished, the grid's own
     with pytest.raises(ValueError, match="made on 2 demonstration\\(s\\), not 1"):
         reproduce.plan(args(None), tmp_path)
-
-
-def test_reproduce_refuses_more_demonstrations_without_their_own_grid():
-    result = subprocess.run([sys.executable, "benchmarks/reproduce.py", "--expert-episodes", "10",
-                             "--table-only"], cwd=ROOT, capture_output=True, text=True,
-                            timeout=120)
-    assert result.returncode == 2
-    assert "--expert-episodes needs" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
