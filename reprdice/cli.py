@@ -368,8 +368,10 @@ def cmd_eval(args: argparse.Namespace) -> None:
     score = result.normalized_score
     print(f"{args.task} {args.policy}: return {result.return_mean:.1f} +- {result.return_std:.1f} "
           f"over {result.episodes} episodes" + (f", normalised score {score:.1f}" if score is not None else ""))
-    for name, value in (result.metrics or {}).items():
-        print(f"  {name:16s} {value['mean']:8.3f} +- {value['std']:.3f}")
+    metrics = result.metrics or {}
+    width = max(map(len, metrics), default=0)
+    for name, value in metrics.items():
+        print(f"  {name:{width}s} {value['mean']:8.3f} +- {value['std']:.3f}")
 
 
 def cmd_algos(args: argparse.Namespace) -> None:
