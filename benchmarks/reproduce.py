@@ -141,9 +141,24 @@ def medium_subset(task: str, root: Path, medium_dataset: str | None, experts: in
     count = MEDIUM_FACTOR * experts
     path = root / "data" / task / f"medium_{count}ep.npz"
     if not path.exists():
-        source = medium_dataset or str(ensure_dataset(task, "medium"))
-        save_dataset(load_dataset(source).take_episodes(count), path)
+        source = load_dataset(medium_dataset or str(ensure_dataset(task, "medium")))
+        if source.num_episodes < count:
+            raise ValueError(f"experiment 2 on {task} needs {count} medium episodes "
+                             f"({MEDIUM_FACTOR} per demonstration), the medium data has "
+                             f"{source.num_episodes}")
+        save_dataset(source.take_episodes(count), path)
     return str(path)
+
+
+def check_expert_count(task: str, experts: int, expert_dataset: str | None) -> None:
+    """ValueError when the expert data of ``task`` has fewer than ``experts`` episodes."""
+    from reprdice.data import load_dataset
+    from reprdice.experts.collect import ensure_dataset
+
+    available = load_dataset(expert_dataset or str(ensure_dataset(task, "expert"))).num_episodes
+    if available < experts:
+        raise ValueError(f"--expert-episodes {experts}: the expert data of {task} has "
+                         f"{available} episodes")
 
 
 def stale_representations(root: Path, budget: Budget) -> dict[str, list[str]]:
@@ -171,6 +186,7 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
         if args.expert_dataset is None:
             ensure_dataset(task, "expert")  # here, not raced by parallel workers
         experts = expert_episodes(task, args.expert_episodes)
+        check_expert_count(task, experts, args.expert_dataset)
         medium = (medium_subset(task, root, args.medium_dataset, experts)
                   if "2" in args.experiments else None)
         for seed in range(args.first_seed, args.first_seed + args.seeds):

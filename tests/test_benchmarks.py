@@ -455,6 +455,11 @@ def test_grid_on_more_demonstrations_reaches_every_job_and_keeps_apart(tmp_path)
     assert train[0] not in reproduce.plan(args(2), tmp_path)  # finished, the grid's own
     with pytest.raises(ValueError, match="made on 2 demonstration\\(s\\), not 1"):
         reproduce.plan(args(None), tmp_path)
+    # More than the data holds: refused before anything runs, naming both counts.
+    with pytest.raises(ValueError, match="--expert-episodes 5: the expert data of hopper has 4"):
+        reproduce.plan(args(5), tmp_path)
+    with pytest.raises(ValueError, match="needs 120 medium episodes .* has 80"):
+        reproduce.plan(args(3), tmp_path)
 
 
 def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
