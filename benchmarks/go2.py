@@ -22,7 +22,9 @@ three tasks) and 180 non-expert episodes per task on the nominal simulator (the 
 controller under random commands), generated deterministically on first use and cached in
 ``runs/datasets``. Every policy is evaluated on ``--episodes`` episodes per seed with the
 deterministic action; metrics are mean and std over all episodes of all seeds, per task and
-averaged over the three tasks as the paper's table is.
+averaged over the three tasks as the paper's table is, with a second table of how much each
+gait signal varies within an episode. The target checks measure each gait gap against both
+the stock controller's std between episodes and its spread within one.
 
 ``--table-from DIR ...`` runs nothing and prints the table and checks of earlier folders'
 episodes together: seeds of one method from several calls, or each method from its own
@@ -323,7 +325,7 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
 
     Each gait gap is measured against two scales of the stock gait: its std between
     episodes (the table's), and, where the episodes carry it, its spread within an episode
-    (:func:`within_episode_spread`). In simulation the first is 5-100 times the smaller
+    (:func:`within_episode_spread`). In simulation the first is 5-45 times the smaller
     (go2-trot height: 0.006 against 0.13 cm); the paper's own stock figures (+-2.2 cm,
     3.3 %, 12.2 %) are of the size of the second.
 
