@@ -85,6 +85,24 @@ def test_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_written_files_get_the_permissions_a_plain_write_would(tmp_path):
+    # The temporary file behind an atomic write is owner-only; the file in place is not.
+    import os
+
+    from reprdice.data.io import atomic_write
+
+    mask = os.umask(0o022)  # the process's umask, read by setting it and putting it back
+    os.umask(mask)
+    fresh = tmp_path / "fresh.npz"
+    save_dataset(make_dataset(), fresh)
+    assert fresh.stat().st_mode & 0o777 == 0o666 & ~mask
+    kept = tmp_path / "kept.json"
+    kept.write_text("{}")
+    kept.chmod(0o640)
+    atomic_write(kept, lambda tmp: tmp.write_text('{"a": 1}'))
+    assert kept.read_text() == '{"a": 1}' and kept.stat().st_mode & 0o777 == 0o640
+
+
 @pytest.mark.parametrize("mutate, message", [
     (lambda d: d.update(rewards=np.array([1.0, 2.0])), "length mismatch: rewards"),
     (lambda d: d.update(observations=np.full((5, 3), np.nan)), "observations contain NaN"),

@@ -24,10 +24,23 @@ from reprdice.data.dataset import FORMAT_VERSION, DatasetError, EpisodeDataset
 _ARRAYS = ("observations", "actions", "rewards", "episode_lengths", "terminated", "truncated")
 
 
+def _process_umask() -> int:
+    # os.umask can only be read by setting it; done once, at import.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _process_umask()
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path`` and rename it into place.
 
-    On any error the temporary file is removed and ``path`` is untouched.
+    On any error the temporary file is removed and ``path`` is untouched. The file gets the
+    permissions a plain ``open(path, "w")`` would give it (an existing file's own, else
+    0o666 less the umask), not the temporary file's owner-only 0o600: a dataset or result
+    written by the dashboard's user stays readable by the others who use it.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -35,7 +48,9 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     os.close(fd)
     tmp = Path(tmp_name)
     try:
+        mode = path.stat().st_mode & 0o7777 if path.exists() else 0o666 & ~_UMASK
         write(tmp)
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
