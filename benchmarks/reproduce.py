@@ -152,10 +152,11 @@ def medium_subset(task: str, root: Path, medium_dataset: str | None, experts: in
 
 def check_expert_count(task: str, experts: int, expert_dataset: str | None) -> None:
     """ValueError when the expert data of ``task`` has fewer than ``experts`` episodes."""
-    from reprdice.data import load_dataset
+    from reprdice.data import read_metadata
     from reprdice.experts.collect import ensure_dataset
 
-    available = load_dataset(expert_dataset or str(ensure_dataset(task, "expert"))).num_episodes
+    # The count is in the file's metadata: no need to load its arrays.
+    available = int(read_metadata(expert_dataset or ensure_dataset(task, "expert"))["num_episodes"])
     if available < experts:
         raise ValueError(f"--expert-episodes {experts}: the expert data of {task} has "
                          f"{available} episodes")

@@ -179,6 +179,8 @@ def test_gait_metrics_on_a_hand_built_contact_sequence():
     summary = summarize([metrics, balanced])
     assert summary["fell"] == {"mean": 0.5, "std": 0.5}
     assert "heading_drift_deg" not in summary  # measured for one episode only
+    # The spreads are summarised too: the height is flat after the warm-up in both.
+    assert summary["base_height_spread_cm"] == {"mean": 0.0, "std": 0.0}
 
 
 def test_gait_spreads_within_an_episode_on_a_hand_built_sequence():

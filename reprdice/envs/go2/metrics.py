@@ -79,8 +79,7 @@ def gait_metrics(base_height: np.ndarray, foot_contact: np.ndarray, foot_force: 
     total = force.sum(axis=1)
     loaded = total > 0
     front = force[:, list(FRONT_FEET)].sum(axis=1) / len(FRONT_FEET)
-    shares = 100.0 * front[loaded] / total[loaded]
-    front_share = float(np.mean(shares)) if loaded.any() else 0.0
+    shares = 100.0 * front[loaded] / total[loaded]  # empty when no foot ever touched
     per_window = max(1, int(round(SPREAD_WINDOW_S / dt)))
     whole = len(contact) // per_window * per_window
     window_air = (100.0 * (1.0 - contact[:whole].reshape(-1, per_window, contact.shape[1])
@@ -90,12 +89,12 @@ def gait_metrics(base_height: np.ndarray, foot_contact: np.ndarray, foot_force: 
     metrics = {
         "base_height_cm": 100.0 * float(base_height[window].mean()),
         "air_time_pct": 100.0 * float(1.0 - contact.mean()),
-        "front_force_pct": front_share,
+        "front_force_pct": float(shares.mean()) if shares.size else 0.0,
         "lin_vel_error": float(np.sqrt(np.mean(lin_error ** 2))),
         "yaw_rate_error": float(np.sqrt(np.mean(yaw_error ** 2))),
         "base_height_spread_cm": 100.0 * float(base_height[window].std()),
         "air_time_spread_pct": float(window_air.std()),
-        "front_force_spread_pct": float(shares.std()) if loaded.any() else 0.0,
+        "front_force_spread_pct": float(shares.std()) if shares.size else 0.0,
     }
     if yaw is not None:
         heading = np.unwrap(np.asarray(yaw, dtype=np.float64).reshape(-1))[window]
@@ -133,6 +132,6 @@ def summarize(per_episode: Sequence[dict[str, float]]) -> dict[str, dict[str, fl
     """metric -> {mean, std} over episodes (``fell``'s mean is falls per episode)."""
     if not per_episode:
         raise ValueError("no episodes to summarise")
-    keys = [k for k in METRICS if all(k in m for m in per_episode)]
+    keys = [k for k in (*METRICS, *SPREADS.values()) if all(k in m for m in per_episode)]
     return {k: {"mean": float(np.mean([m[k] for m in per_episode])),
                 "std": float(np.std([m[k] for m in per_episode]))} for k in keys}
