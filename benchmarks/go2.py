@@ -58,6 +58,7 @@ import numpy as np
 
 from reprdice.envs.go2 import COMMANDS, DATA_EPISODES
 from reprdice.envs.go2.metrics import METRICS, SPREADS
+from reprdice.evaluate import summarize_episodes
 from reprdice.paths import runs_dir
 
 METHODS = {"stock": "Stock (target)", "reprdice": "ReprValueDICE", "valuedice": "ValueDICE",
@@ -291,8 +292,8 @@ def train_policy(config: Any) -> tuple[Any, float]:
 
 
 def aggregate(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    return {k: {"mean": float(np.mean([e[k] for e in episodes])),
-                "std": float(np.std([e[k] for e in episodes]))} for k in METRICS}
+    """The table's metrics, mean and std over ``episodes``."""
+    return summarize_episodes(episodes, METRICS)
 
 
 def format_table(results: dict[str, dict[str, list[dict[str, float]]]],

@@ -5,6 +5,7 @@ manifest, 100 (R - R_random) / (R_expert - R_random). Tasks with their own episo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -40,6 +41,20 @@ class EvalResult:
         return asdict(self)
 
 
+def summarize_episodes(per_episode: Sequence[dict[str, float]],
+                       keys: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
+    """metric -> {mean, std} over episodes, for the metrics every episode has (a metric some
+    episodes lack, such as one measured only when an episode runs long enough, is left out).
+    ``keys`` picks the metrics and their order; by default the first episode's. A 0/1
+    metric's mean is its rate per episode (Go2's ``fell``: falls per episode)."""
+    if not per_episode:
+        raise ValueError("no episodes to summarise")
+    names = list(per_episode[0]) if keys is None else list(keys)
+    return {k: {"mean": float(np.mean([m[k] for m in per_episode])),
+                "std": float(np.std([m[k] for m in per_episode]))}
+            for k in names if all(k in m for m in per_episode)}
+
+
 def normalized_score(task: str, episode_return: float) -> float | None:
     """100 (R - R_random) / (R_expert - R_random) with the shipped manifest's returns."""
     from reprdice.experts import manifest
@@ -65,11 +80,7 @@ def evaluate(policy: Policy, task: str, episodes: int = EVAL_EPISODES, seed: int
                            if measure is not None else None)
     returns = [r.episode_return for r in records]
     mean = float(np.mean(returns))
-    summary = None
-    if per_episode:
-        summary = {k: {"mean": float(np.mean([m[k] for m in per_episode])),
-                       "std": float(np.std([m[k] for m in per_episode]))}
-                   for k in per_episode[0] if all(k in m for m in per_episode)}
+    summary = summarize_episodes(per_episode) if per_episode else None
     return EvalResult(task=task, episodes=episodes, return_mean=mean,
                       return_std=float(np.std(returns)), returns=returns,
                       lengths=[r.length for r in records],

@@ -32,7 +32,7 @@ holds its gait within one: the stock trot's height varies by 0.006 cm between ep
 controller +-2.2 cm, 3.3 % and 12.2 %, the size of these spreads, not of the
 between-episode std; it does not say which it is.
 
-:func:`summarize` turns per-episode metrics into mean and std over episodes.
+:func:`reprdice.evaluate.summarize_episodes` turns them into mean and std over episodes.
 """
 
 from __future__ import annotations
@@ -126,12 +126,3 @@ def record_metrics(record: Any) -> dict[str, float]:
     if not record.infos:
         raise ValueError("Go2 metrics need the episode's step infos (keep_infos=True)")
     return episode_metrics(record.infos, record.terminated)
-
-
-def summarize(per_episode: Sequence[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """metric -> {mean, std} over episodes (``fell``'s mean is falls per episode)."""
-    if not per_episode:
-        raise ValueError("no episodes to summarise")
-    keys = [k for k in (*METRICS, *SPREADS.values()) if all(k in m for m in per_episode)]
-    return {k: {"mean": float(np.mean([m[k] for m in per_episode])),
-                "std": float(np.std([m[k] for m in per_episode]))} for k in keys}
