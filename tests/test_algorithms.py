@@ -83,6 +83,17 @@ def test_config_mistakes_are_reported_when_the_config_is_built():
         make_config("valuedice", {"bc_wieght": 1})
     with pytest.raises(ValueError, match=r"unknown BCConfig field\(s\): zzz; known"):
         make_config("bc", {"zzz": 1})
+    # Hidden widths: at least one layer, each positive; only ReprValueDICE's f_xi may be
+    # left out, and from the command line an empty value or "()" says so.
+    for name, field in [("bc", "hidden"), ("dwbc", "hidden"), ("valuedice", "actor_hidden"),
+                        ("reprdice", "repr_hidden")]:
+        with pytest.raises(ValueError, match=f"{field}: needs at least one hidden layer"):
+            make_config(name, {field: ""})
+        with pytest.raises(ValueError, match=f"{field}: hidden layer widths must be positive"):
+            make_config(name, {field: "64,0"})
+    assert make_config("reprdice", {"f_hidden": "()"}).f_hidden == ()
+    assert make_config("reprdice", {"f_hidden": []}).f_hidden == ()
+    assert make_config("reprdice", {"f_hidden": "64,32"}).f_hidden == (64, 32)
 
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])

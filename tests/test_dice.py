@@ -162,8 +162,8 @@ def _representation(feature_dim: int = 8, obs_dim: int = 12) -> Representation:
 
 
 def _repr_learner(**overrides) -> ReprValueDICE:
-    config = ReprValueDICEConfig(actor_hidden=(16, 16), f_hidden=(16, 16), batch_size=32,
-                                 **overrides)
+    config = ReprValueDICEConfig(**{"actor_hidden": (16, 16), "f_hidden": (16, 16),
+                                    "batch_size": 32, **overrides})
     return ReprValueDICE(config, tiny_data(auxiliary=False), _representation(), seed=0,
                          device=torch.device("cpu"), representation_source="memory")
 
@@ -445,6 +445,39 @@ def test_feature_penalty_grows_with_omega_and_vanishes_with_it():
     later_plain, later_penalised = run(plain, 1)[-1], run(penalised, 1)[-1]
     assert later_penalised["reprvaluedice/gradient_penalty"] > \
         later_plain["reprvaluedice/gradient_penalty"] + 1e-3
+
+
+def test_reprvaluedice_without_a_free_part_keeps_q_in_the_representation_span():
+    with pytest.raises(ValueError, match="penalize_features must be True"):
+        _repr_learner(f_hidden=(), penalize_features=False)
+    learner = _repr_learner(f_hidden=())
+    assert learner.f is None
+    assert learner.dual_parameters() == [learner.omega, learner.theta_raw]
+    # omega starts at 0, so phi^T omega is flat in (s, a): the unit-slope penalty is exactly
+    # (0 - 1)^2 at the first step, whatever the interpolates.
+    first = run(learner, 1)[0]
+    assert first["reprvaluedice/gradient_penalty"] == pytest.approx(1.0)
+    later = run(learner, 20)
+    assert all(np.isfinite(v) for m in later for v in m.values())
+    assert learner.omega.detach().norm() > 0  # the dual moved through omega alone
+    # Q is phi^T omega - log(mu^T theta + 1 - gamma) and nothing else, anywhere.
+    torch.manual_seed(1)
+    states = torch.randn(9, learner.expert.table.observations.shape[1])
+    actions = torch.rand(9, 3) * 2 - 1
+    with torch.no_grad():
+        q = learner.q_values(states, actions)
+        span = learner.feature_values(states, actions) - torch.log(
+            log_argument(learner.features.mu(states), learner.theta_raw, GAMMA))
+    torch.testing.assert_close(q, span)
+    # A checkpoint without f_xi restores the same learner.
+    buffer = io.BytesIO()
+    torch.save(learner.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = _repr_learner(f_hidden=())
+    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    with torch.no_grad():
+        torch.testing.assert_close(resumed.q_values(states, actions), q)
+    assert run(resumed, 2) == run(learner, 2)
 
 
 def test_rebased_representation_computes_the_same_features_of_the_raw_state():

@@ -149,7 +149,17 @@ def config_from_dict(cls: type, values: dict[str, Any]) -> Any:
     for name, value in values.items():
         default = getattr(cls(), name)
         converted[name] = _convert(name, value, default)
+        if isinstance(default, tuple) and default and isinstance(default[0], int):
+            _check_widths(name, converted[name], fields[name].metadata.get("may_be_empty", False))
     return cls(**converted)
+
+
+def _check_widths(name: str, widths: tuple[int, ...], may_be_empty: bool) -> None:
+    # Every tuple-of-int field is a network's hidden widths.
+    if not widths and not may_be_empty:
+        raise ValueError(f"{name}: needs at least one hidden layer width, e.g. 256,256")
+    if any(width < 1 for width in widths):
+        raise ValueError(f"{name}: hidden layer widths must be positive, got {widths}")
 
 
 def choice_field(default: str, choices: tuple[str, ...]) -> Any:
@@ -241,7 +251,10 @@ def _convert(name: str, value: Any, default: Any) -> Any:
         if isinstance(default, float):
             return float(value)
         if isinstance(default, tuple):
-            items = value.split(",") if isinstance(value, str) else list(value)
+            if isinstance(value, str):  # "32,32"; "" or "()" is the empty tuple
+                items = value.split(",") if value.strip() not in ("", "()") else []
+            else:
+                items = list(value)
             kind = type(default[0]) if default else str
             return tuple(kind(v) for v in items)
     except (TypeError, ValueError):

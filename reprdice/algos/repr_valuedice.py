@@ -69,7 +69,7 @@ first and the policy on the updated Q (:func:`reprdice.algos.dice.dice_step`);
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +97,11 @@ class ReprValueDICEConfig(DICEOptions):
     """ReprValueDICE's options: the shared DICE ones (:class:`reprdice.algos.dice.DICEOptions`),
     its critic's, and those of pre-training when it runs inline."""
 
-    f_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of f_xi, the free part of Q."""
+    f_hidden: tuple[int, ...] = field(default=(256, 256), metadata={"may_be_empty": True})
+    """Hidden layer widths of f_xi, the free part of Q. Empty, ``()``, leaves it out:
+    Q = phi(s,a)^T omega - log(mu(s)^T theta + 1 - gamma), all of its action dependence in
+    the representation's span (the paper's Q before its practical f_xi, eq. 13), the
+    control that says how much of the imitation phi carries."""
     dual_lr: float = 1e-3
     """Adam learning rate of omega, theta and xi."""
     penalize_features: bool = True
@@ -134,6 +137,9 @@ class ReprValueDICEConfig(DICEOptions):
         if self.normalizer not in NORMALIZERS:
             raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
                              f"got {self.normalizer!r}")
+        if not self.f_hidden and not self.penalize_features:
+            raise ValueError("f_hidden=() leaves only phi^T omega to penalise: "
+                             "penalize_features must be True")
         self.representation_config  # validates the inline pre-training fields now, not at step 1
 
     @property
@@ -214,7 +220,9 @@ class ReprValueDICE(MinMaxUpdate):
         with seeded(seed):
             self.actor = make_actor(obs_dim, data.act_dim, config.actor_hidden,
                                     config.reference_actor).to(device)
-            self.f = q_network(obs_dim, data.act_dim, config.f_hidden).to(device)
+            # None: Q has no free part (f_hidden=()), f_xi = 0.
+            self.f = (q_network(obs_dim, data.act_dim, config.f_hidden).to(device)
+                      if config.f_hidden else None)
         self.omega = nn.Parameter(torch.zeros(feature_dim, device=device))
         self.theta_raw = nn.Parameter(torch.zeros(feature_dim, device=device))
         self.dual_optimizer = adam(self.dual_parameters(), lr=config.dual_lr)
@@ -324,10 +332,16 @@ class ReprValueDICE(MinMaxUpdate):
         self._ensure_representation()
         pairs = torch.cat([observations, actions], -1)
         log_arg = log_argument(self.features.mu(observations), self.theta_raw, self.config.gamma)
-        return repr_q(self.f(pairs).squeeze(-1), self._phi_omega(pairs), log_arg)
+        return repr_q(self._f_values(pairs), self._phi_omega(pairs), log_arg)
+
+    def _f_values(self, pairs: torch.Tensor) -> torch.Tensor:
+        """f_xi(s, a), (N,), float32; zeros when Q has no free part."""
+        if self.f is None:
+            return pairs.new_zeros(len(pairs), dtype=torch.float32)
+        return self.f(pairs).float().squeeze(-1)
 
     def dual_parameters(self) -> list[nn.Parameter]:
-        return [self.omega, self.theta_raw, *self.f.parameters()]
+        return [self.omega, self.theta_raw, *(self.f.parameters() if self.f is not None else ())]
 
     def _losses(self, batch: tuple[torch.Tensor, Batch, torch.Tensor | None], dual: bool,
                 policy: bool
@@ -349,12 +363,13 @@ class ReprValueDICE(MinMaxUpdate):
                 anchor = action_anchor(self.actor, s, a) if c.bc_weight and policy else None
             policy_pairs = torch.cat([policy_states, actions.float()], -1)
             expert_pairs = torch.cat([s, a], -1)
-            f_values = self.f(torch.cat([expert_pairs, policy_pairs])).float().squeeze(-1)
+            f_values = self._f_values(torch.cat([expert_pairs, policy_pairs]))
             phi_omega_policy = self._phi_omega(policy_pairs)
             penalty = None
             if dual:
                 points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
-                gradient = input_gradient(self.f, points)
+                gradient = (input_gradient(self.f, points) if self.f is not None
+                            else torch.zeros_like(points))
                 if c.penalize_features:
                     # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
                     omega_scaled = self.omega * phi_head.scale
@@ -396,7 +411,7 @@ class ReprValueDICE(MinMaxUpdate):
     def state_dict(self) -> dict[str, Any]:
         self._ensure_representation()
         state = {"config": asdict(self.config), "actor": self.actor.state_dict(),
-                 "f": self.f.state_dict(), "omega": self.omega.detach().clone(),
+                 "f": self.f.state_dict() if self.f is not None else None, "omega": self.omega.detach().clone(),
                  "theta_raw": self.theta_raw.detach().clone(),
                  "dual_optimizer": self.dual_optimizer.state_dict(),
                  "actor_optimizer": self.actor_optimizer.state_dict(),
@@ -411,7 +426,8 @@ class ReprValueDICE(MinMaxUpdate):
         if "representation" in state and self.representation is None:
             self._attach(Representation.from_state(state["representation"], self.device))
         self.actor.load_state_dict(state["actor"])
-        self.f.load_state_dict(state["f"])
+        if self.f is not None:
+            self.f.load_state_dict(state["f"])
         with torch.no_grad():
             self.omega.copy_(state["omega"])
             self.theta_raw.copy_(state["theta_raw"])
