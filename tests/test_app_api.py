@@ -185,6 +185,10 @@ def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_pa
      ["body", "config", "expert_episodes"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"lr": "fast"}}},
      ["body", "config", "algo_config"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"hidden": []}}},
+     ["body", "config", "algo_config"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"hidden": [64, 0]}}},
+     ["body", "config", "algo_config"]),
     # A pretrain job's FIELD=VALUE list is checked at submission, as the CLI checks --set.
     ({"kind": "pretrain", "config": {"task": "hopper", "set": ["feature_dim=big"]}},
      ["body", "config", "set"]),
