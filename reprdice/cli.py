@@ -298,7 +298,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_pretrain(args: argparse.Namespace) -> None:
     from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import META_FILE, RepresentationConfig, pretrain
+    from reprdice.algos.representation import (META_FILE, RepresentationConfig, action_ranking_text,
+                                               pretrain)
     from reprdice.training import RunError
     from reprdice.training.loop import pretraining_output, resolve_device
 
@@ -321,7 +322,8 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
     print(f"wrote {out}: k={representation.feature_dim}, {data.provenance['expert_transitions']} "
           f"expert + {data.provenance['aux_transitions']} auxiliary transitions"
           + (f", ranking accuracy {diagnostics['repr/ranking_accuracy']:.3f}"
-             if "repr/ranking_accuracy" in diagnostics else ""))
+             if "repr/ranking_accuracy" in diagnostics else "")
+          + action_ranking_text(diagnostics))
 
 
 def load_any_policy(task: str, source: str):

@@ -14,10 +14,11 @@ import torch
 
 from algo_support import linear_system_episodes, tiny_data
 from reprdice.algos.base import ImitationData
-from reprdice.algos.representation import (CHECKPOINT_FILE, META_FILE, WEIGHTS_FILE,
-                                           Representation, RepresentationConfig,
+from reprdice.algos.representation import (CHECKPOINT_FILE, LOCAL_ACTION_NOISE, META_FILE,
+                                           RANDOM_ACTIONS, WEIGHTS_FILE, Representation,
+                                           RepresentationConfig, action_ranking_accuracy,
                                            interrupted_step, make_learner, pretrain,
-                                           representation_loss)
+                                           ranking_actions, representation_loss)
 from reprdice.nets import DynamicsRepresentation, PositiveFeatures
 from reprdice.training.sinks import JsonlSink, MemorySink
 
@@ -75,6 +76,41 @@ def test_short_pretraining_ranks_true_next_states_of_a_linear_gaussian_system():
     assert [r["step"] for r in evaluations] == [300, 600]
     losses = [r["repr/loss"] for r in sink.records if "repr/loss" in r]
     assert losses[-1] < losses[0]
+    # The actions there are drawn independently of the state, so s' depends on them, and
+    # phi learns to tell the taken action from random ones.
+    assert representation.diagnostics["repr/action_ranking_accuracy"] > 0.75
+    assert untrained["repr/action_ranking_accuracy"].item() < 0.65
+    # Nearby actions (noise of 5 % of the box) are harder to tell apart than random ones,
+    # through the transition noise and in 600 updates, but still above chance (0.57 here).
+    local = representation.diagnostics["repr/local_action_ranking_accuracy"]
+    assert 0.53 < local < representation.diagnostics["repr/action_ranking_accuracy"]
+
+
+def test_action_ranking_accuracy_is_one_half_when_phi_ignores_the_action():
+    torch.manual_seed(0)
+    nets = DynamicsRepresentation(3, 2, 8, (16,))
+    observations, next_observations = torch.randn(50, 3), torch.randn(50, 3)
+    actions, random_actions = torch.rand(50, 2) * 2 - 1, torch.rand(6, 2) * 2 - 1
+    with torch.no_grad():
+        nets.phi_net.body[0].weight[:, 3:] = 0.0  # phi's first layer drops the action inputs
+    accuracy = action_ranking_accuracy(nets, observations, actions, next_observations,
+                                       random_actions)
+    assert accuracy.item() == 0.5  # every comparison a tie
+    # Each row against actions of its own, (R, N, act_dim): ties again.
+    assert action_ranking_accuracy(nets, observations, actions, next_observations,
+                                   torch.rand(4, 50, 2)).item() == 0.5
+    # With the action put back, each row's own action ranked against itself ties as well,
+    # and against the actions of ranking_actions the two accuracies are read.
+    nets = DynamicsRepresentation(3, 2, 8, (16,))
+    assert action_ranking_accuracy(nets, observations, actions, next_observations,
+                                   actions[None]).item() == 0.5
+    uniform, local = ranking_actions(actions.numpy(), np.random.default_rng(0))
+    assert uniform.shape == (RANDOM_ACTIONS, 2) and local.shape == (RANDOM_ACTIONS, 50, 2)
+    low, high = actions.numpy().min(0), actions.numpy().max(0)
+    assert np.all((local >= low) & (local <= high)) and np.all((uniform >= low) & (uniform <= high))
+    # The local draws sit near their rows: noise std LOCAL_ACTION_NOISE of the box's width.
+    spread = (local - actions.numpy()).std((0, 1)) / (high - low)
+    assert np.all(np.abs(spread - LOCAL_ACTION_NOISE) < 0.3 * LOCAL_ACTION_NOISE)
 
 
 def test_zero_steps_writes_the_untrained_representation_with_its_diagnostics(tmp_path):

@@ -28,7 +28,17 @@ minimised is::
 
 Diagnostics on held-out transitions (a seeded fraction of D never trained on): ranking
 accuracy, the fraction of (i, r) with phi(s_i,a_i)^T mu(s'_i) > phi(s_i,a_i)^T mu(s_r) over
-random states s_r ~ p_n (0.5 is chance), and the held-out loss.
+random states s_r ~ p_n (0.5 is chance), and the held-out loss. The action ranking
+accuracies ask the same of the action: the fraction of (i, r) with
+phi(s_i,a_i)^T mu(s'_i) > phi(s_i,a_r)^T mu(s'_i), ties counting half (a phi that ignores
+the action scores 0.5), over actions a_r drawn uniformly in the data's action box
+(``action_ranking_accuracy``) and over a_i plus Gaussian noise of std
+``LOCAL_ACTION_NOISE`` of the box's width (``local_action_ranking_accuracy``). MuJoCo's
+dynamics are deterministic, so a model that knew them would score 1 on both. ReprValueDICE's
+phi^T omega can prefer one action to a nearby one only as far as phi tells them apart. On
+a single expert's data, where the action is a function of the state, nothing in the loss
+asks it to. Measured on one demonstration (k = 256, 5k updates): Walker2d 0.63 and 0.50,
+Hopper 0.79 and 0.55, while states rank at 0.99 (benchmarks/results/2026-12-18/session25.md).
 
 A trained representation is saved as an artifact directory (:class:`Representation`):
 ``weights.pt`` (tensors only) and ``representation.json`` (format, k, network sizes, the
@@ -45,7 +55,7 @@ import hashlib
 import json
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,6 +74,8 @@ ARTIFACT_FORMAT = "reprdice-representation-v1"
 WEIGHTS_FILE, META_FILE = "weights.pt", "representation.json"
 CHECKPOINT_FILE = "checkpoint.pt"  # of an interrupted pre-training (pretrain(out=...))
 NEGATIVE_SOURCES = ("expert", "all")
+RANDOM_ACTIONS = 16  # other actions each held-out transition is ranked against
+LOCAL_ACTION_NOISE = 0.05  # std of the local action ranking's noise, as a share of the box's width
 # |held-out loss| beyond which a saved representation is reported as diverged on load. Healthy
 # ones measured here: -41 to -144 (MuJoCo, k = 256-1024); diverged ones: -2.3e11 (HalfCheetah
 # + medium) and -1.9e12 (go2-walk), both with expert negatives and auxiliary data.
@@ -160,6 +172,41 @@ def ranking_accuracy(nets: DynamicsRepresentation, observations: torch.Tensor,
     return (true_scores > random_scores).float().mean()
 
 
+@torch.no_grad()
+def action_ranking_accuracy(nets: DynamicsRepresentation, observations: torch.Tensor,
+                            actions: torch.Tensor, next_observations: torch.Tensor,
+                            other_actions: torch.Tensor) -> torch.Tensor:
+    """Fraction of (i, r) where phi(s_i,a_i)^T mu(s'_i) > phi(s_i,a_r)^T mu(s'_i), ties half:
+    0.5 when phi ignores the action, 1 when the taken action always explains s' best.
+    ``other_actions`` is (R, act_dim), the same R actions for every row, or (R, N, act_dim),
+    R actions of each row's own."""
+    mu_next = nets.mu(next_observations)
+    true_scores = (nets.phi(observations, actions) * mu_next).sum(-1)
+    wins = torch.zeros((), device=observations.device)
+    for other in other_actions:  # one (N, k) pass per draw, not one (N * R, k)
+        scores = (nets.phi(observations, other.expand_as(actions)) * mu_next).sum(-1)
+        wins = wins + (true_scores > scores).float().mean() + 0.5 * (true_scores == scores).float().mean()
+    return wins / len(other_actions)
+
+
+def action_ranking_text(diagnostics: Mapping[str, Any]) -> str:
+    """" (of actions U, near them L)" for a progress line, or "" without action rankings."""
+    if "repr/action_ranking_accuracy" not in diagnostics:
+        return ""
+    return (f" (of actions {float(diagnostics['repr/action_ranking_accuracy']):.3f}, near the "
+            f"taken one {float(diagnostics['repr/local_action_ranking_accuracy']):.3f})")
+
+
+def ranking_actions(actions: np.ndarray, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The other actions of the two action rankings of ``actions`` (N, act_dim): R uniform
+    draws in their box, (R, act_dim), and R noisy copies of them clipped to it, (R, N, act_dim)."""
+    low, high = actions.min(0), actions.max(0)
+    uniform = rng.uniform(low, high, size=(RANDOM_ACTIONS, len(low)))
+    noise = rng.normal(size=(RANDOM_ACTIONS, *actions.shape)) * (LOCAL_ACTION_NOISE * (high - low))
+    return uniform.astype(np.float32), np.clip(actions + noise, low, high).astype(np.float32)
+
+
 class RepresentationLearner:
     """Holds phi, mu, their optimiser and samplers; one ``update`` is one gradient step."""
 
@@ -186,6 +233,10 @@ class RepresentationLearner:
             self.held_out = tuple(torch.as_tensor(a, device=self.device) for a in (
                 norm(transitions.observations[held_out]), transitions.actions[held_out],
                 norm(transitions.next_observations[held_out]), norm(negative_states[ranking])))
+            # Drawn after everything else from rng, so the split and the states stay as before.
+            self.ranking_actions = tuple(
+                torch.as_tensor(a, device=self.device)
+                for a in ranking_actions(transitions.actions[held_out], rng))
         obs_dim, act_dim = transitions.observations.shape[1], transitions.actions.shape[1]
         with seeded(seed):
             self.nets = DynamicsRepresentation(obs_dim, act_dim, config.feature_dim,
@@ -229,7 +280,10 @@ class RepresentationLearner:
                                       self.nets.mu(random_states), self.config.log_reg,
                                       self.config.log_floor)
         return {"repr/heldout_loss": loss,
-                "repr/ranking_accuracy": ranking_accuracy(self.nets, *self.held_out)}
+                "repr/ranking_accuracy": ranking_accuracy(self.nets, *self.held_out),
+                **{f"repr/{name}action_ranking_accuracy": action_ranking_accuracy(
+                    self.nets, obs, act, next_obs, others)
+                   for name, others in zip(("", "local_"), self.ranking_actions)}}
 
     def state_dict(self) -> dict[str, Any]:
         return {"nets": self.nets.state_dict(), "optimizer": self.optimizer.state_dict(),

@@ -37,7 +37,7 @@ import torch
 
 from reprdice.algos import get_algorithm, make_config
 from reprdice.algos.base import ImitationData, Learner, load_imitation_data
-from reprdice.algos.representation import META_FILE, interrupted_step
+from reprdice.algos.representation import META_FILE, action_ranking_text, interrupted_step
 from reprdice.data.io import atomic_write
 from reprdice.evaluate import action_error, evaluate
 from reprdice.nets import default_device, flush_denormals
@@ -314,7 +314,8 @@ def pretraining_output(directory: Path, steps: int, description: str, progress: 
             super().log(step, metrics)
             if bar is not None and "repr/ranking_accuracy" in metrics:
                 bar.write(
-                    f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}, "
+                    f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}"
+                    f"{action_ranking_text(metrics)}, "
                     f"held-out loss {metrics['repr/heldout_loss']:.4g}")
 
     jsonl = Jsonl(directory / "metrics.jsonl", resume_step=resumed)
