@@ -411,7 +411,8 @@ class ReprValueDICE(MinMaxUpdate):
     def state_dict(self) -> dict[str, Any]:
         self._ensure_representation()
         state = {"config": asdict(self.config), "actor": self.actor.state_dict(),
-                 "f": self.f.state_dict() if self.f is not None else None, "omega": self.omega.detach().clone(),
+                 "f": self.f.state_dict() if self.f is not None else None,
+                 "omega": self.omega.detach().clone(),
                  "theta_raw": self.theta_raw.detach().clone(),
                  "dual_optimizer": self.dual_optimizer.state_dict(),
                  "actor_optimizer": self.actor_optimizer.state_dict(),

@@ -185,12 +185,14 @@ def action_ranking_accuracy(nets: DynamicsRepresentation, observations: torch.Te
     wins = torch.zeros((), device=observations.device)
     for other in other_actions:  # one (N, k) pass per draw, not one (N * R, k)
         scores = (nets.phi(observations, other.expand_as(actions)) * mu_next).sum(-1)
-        wins = wins + (true_scores > scores).float().mean() + 0.5 * (true_scores == scores).float().mean()
+        wins = (wins + (true_scores > scores).float().mean()
+                + 0.5 * (true_scores == scores).float().mean())
     return wins / len(other_actions)
 
 
 def action_ranking_text(diagnostics: Mapping[str, Any]) -> str:
-    """" (of actions U, near them L)" for a progress line, or "" without action rankings."""
+    """The action rankings as a progress line's suffix, " (of actions U, near the taken one L)";
+    "" when ``diagnostics`` has none (artifacts saved before they were logged)."""
     if "repr/action_ranking_accuracy" not in diagnostics:
         return ""
     return (f" (of actions {float(diagnostics['repr/action_ranking_accuracy']):.3f}, near the "
