@@ -8,7 +8,9 @@ and the shipped SAC experts (exported from stable-baselines3) load into it uncha
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -27,17 +29,44 @@ def check_precision(precision: str) -> None:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
 
 
+BFLOAT16_WITHOUT_HARDWARE = (
+    "precision=bfloat16 on a CPU without bfloat16 matrix instructions (AVX-512 BF16 or AMX): "
+    "its products are emulated, measured 14-21x slower than float32 on an AVX2 AMD EPYC; "
+    "use precision=float32 on this machine")
+
+
+@functools.cache
+def cpu_has_bfloat16_matmul() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (oneDNN's own test; True
+    when torch cannot say, so that nothing is reported on a guess)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return True
+
+
 def autocast(precision: str, device: torch.device) -> contextlib.AbstractContextManager:
     """The region's matrix products in ``precision``.
 
     ``bfloat16`` runs them in bfloat16 with float32 accumulation (AMX tiles on recent x86
     CPUs, tensor cores on GPUs), several times faster than float32 for these sizes; parameters,
-    optimiser states and the losses stay float32. ``float32`` changes nothing.
+    optimiser states and the losses stay float32. ``float32`` changes nothing. On a CPU
+    without bfloat16 instructions the products are emulated and far slower than float32, so
+    that case warns (once per process).
     """
     check_precision(precision)
     if precision == "float32":
         return contextlib.nullcontext()
-    return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
+    device_type = torch.device(device).type
+    if device_type == "cpu" and not cpu_has_bfloat16_matmul():
+        _warn_bfloat16_emulated()
+    return torch.autocast(device_type=device_type, dtype=torch.bfloat16)
+
+
+@functools.cache
+def _warn_bfloat16_emulated() -> None:
+    # Cached: autocast runs every update, and one warning says it.
+    warnings.warn(BFLOAT16_WITHOUT_HARDWARE, RuntimeWarning, stacklevel=3)
 
 
 def flush_denormals() -> None:

@@ -73,6 +73,25 @@ def test_bfloat16_matrix_products_give_finite_metrics_close_to_float32(name):
     assert low[0][key] == pytest.approx(full[0][key], rel=0.05, abs=0.05)
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_bfloat16_warns_once_on_a_cpu_that_would_emulate_it(native, monkeypatch):
+    import warnings
+
+    from reprdice import nets
+    monkeypatch.setattr(nets, "cpu_has_bfloat16_matmul", lambda: native)
+    nets._warn_bfloat16_emulated.cache_clear()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            with nets.autocast("bfloat16", torch.device("cpu")):
+                pass
+        with nets.autocast("float32", torch.device("cpu")):
+            pass
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert messages == ([] if native else [nets.BFLOAT16_WITHOUT_HARDWARE])
+    nets._warn_bfloat16_emulated.cache_clear()
+
+
 def test_config_mistakes_are_reported_when_the_config_is_built():
     from reprdice.algos import make_config
     for bad in ({"repr_negatives": "random"}, {"repr_precision": "half"}, {"precision": "half"}):
