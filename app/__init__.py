@@ -1,7 +1,16 @@
-"""reprdice's dashboard server: FastAPI routes, the job queue and its executors, the
-metric store, headless rollout rendering and the viser inspector.
+"""reprdice's dashboard server.
 
-``app`` imports the library (``reprdice``); the library never imports ``app``.
+- :mod:`app.api`: the HTTP routes (thin: validation and one service call), their
+  dependencies and the pydantic schemas of requests and answers.
+- :mod:`app.services`: what the routes call: jobs, datasets, artifacts, metrics, the demo,
+  live events and the inspector's choice of rollout.
+- :mod:`app.jobs`: the job kinds, the scheduler, the worker process and its runners, the
+  metric sink and the executors (local process groups, Ray).
+- :mod:`app.storage`: the database engine, tables, metric store and migrations.
+- :mod:`app.viewer`: the viser inspector, rollout videos and feature projections.
+
+Each package imports only those listed after it (``tests/app/test_layers.py``). ``app``
+imports the library (``reprdice``); the library never imports ``app``.
 """
 
 from importlib.metadata import PackageNotFoundError, version

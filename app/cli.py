@@ -44,7 +44,7 @@ def run_serve(args: argparse.Namespace) -> None:
 
         from pydantic import ValidationError
 
-        from app.executors import make_executor
+        from app.jobs.executors import make_executor
         from app.main import create_app
         from app.settings import Settings
     except ImportError as error:

@@ -15,11 +15,11 @@ from fastapi.staticfiles import StaticFiles
 
 from app import __version__
 from app.api.routes import data, jobs, metrics, system, viewer
-from app.db import make_engine, make_session_factory, migrate
-from app.executors import Executor, make_executor
-from app.scheduler import Scheduler
+from app.jobs.executors import Executor, make_executor
+from app.jobs.scheduler import Scheduler
 from app.services.cache import JobListCache
 from app.settings import Settings, get_settings
+from app.storage.engine import make_engine, make_session_factory, migrate
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "frontend_static"
 log = logging.getLogger("reprdice.app")
@@ -48,7 +48,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         app.state.scheduler.start()
         app.state.viewer = None
         if settings.viewer_enabled:
-            from app.viewer import start_viewer
+            from app.services.viewer import start_viewer
             app.state.viewer = start_viewer(settings)
         try:
             yield

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import signal
 import statistics
 import subprocess
@@ -35,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from app.executors import LaunchSpec, LocalProcessExecutor  # noqa: E402
+from app.jobs.executors import LaunchSpec, LocalProcessExecutor  # noqa: E402
 
 
 def free_port() -> int:
@@ -46,12 +47,25 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str]:
-    """A one-node Ray cluster with 2 CPUs, its files in ``temp_dir``: the head process
-    (leader of its own process group, which holds all of the cluster's processes) and its
-    address. Killing the group ends the cluster."""
+def write_ray_token(directory: Path) -> Path:
+    """A new Ray authentication token (256 random bits, hex) in ``directory/auth_token``,
+    readable by its owner only: the shared secret of a cluster started with token
+    authentication, which every node and client must read (``RAY_AUTH_TOKEN_PATH``)."""
+    path = directory / "auth_token"
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(descriptor, "w") as token_file:
+        token_file.write(secrets.token_hex(32))
+    return path
+
+
+def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str, dict[str, str]]:
+    """A one-node Ray cluster with 2 CPUs and token authentication on, its files in
+    ``temp_dir``: the head process (leader of its own process group, which holds all of
+    the cluster's processes), its address, and the environment a client needs to join it
+    (``RAY_AUTH_MODE=token`` and the token's path). Killing the group ends the cluster."""
     port = free_port()
     log = temp_dir / "head.log"
+    auth_env = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(write_ray_token(temp_dir))}
     with open(log, "wb") as output:  # the head keeps its own copy of the descriptor
         head = subprocess.Popen(
             [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(port),
@@ -59,13 +73,14 @@ def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str]:
              # Jobs pass no objects through Ray: a small store, whatever /dev/shm holds.
              "--object-store-memory", str(100 * 1024 ** 2), "--temp-dir", str(temp_dir),
              "--block"],
-            stdout=output, stderr=subprocess.STDOUT, start_new_session=True)
+            stdout=output, stderr=subprocess.STDOUT, start_new_session=True,
+            env={**os.environ, **auth_env})
     deadline = time.monotonic() + 120
     while b"Ray runtime started" not in log.read_bytes():
         if head.poll() is not None or time.monotonic() > deadline:
             raise SystemExit(f"the Ray head did not start:\n{log.read_text()[-2000:]}")
         time.sleep(0.2)
-    return head, f"127.0.0.1:{port}"
+    return head, f"127.0.0.1:{port}", auth_env
 
 
 def measure(executor, root: Path, jobs: int) -> dict[str, list[float]]:
@@ -106,7 +121,7 @@ def main() -> None:
     if options.jobs < 1:
         parser.error("--jobs: must be at least 1")
     try:
-        from app.executors.ray_cluster import RayExecutor
+        from app.jobs.executors.ray_cluster import RayExecutor
     except RuntimeError as error:
         raise SystemExit(str(error)) from None
 
@@ -115,7 +130,8 @@ def main() -> None:
         head = None
         address = options.address
         if address is None:
-            head, address = start_ray_head(root)
+            head, address, auth_env = start_ray_head(root)
+            os.environ.update(auth_env)  # this process joins it as a client
         try:
             local = measure(LocalProcessExecutor(), root, options.jobs)
             ray_executor = RayExecutor(address=address, namespace="reprdice-benchmark")

@@ -58,7 +58,7 @@ import numpy as np
 
 from reprdice.envs.go2 import COMMANDS, DATA_EPISODES
 from reprdice.envs.go2.metrics import METRICS, SPREADS
-from reprdice.evaluate import summarize_episodes
+from reprdice.evaluation.protocol import summarize_episodes
 from reprdice.paths import runs_dir
 
 METHODS = {"stock": "Stock (target)", "reprdice": "ReprValueDICE", "valuedice": "ValueDICE",
@@ -78,12 +78,8 @@ top of their own defaults, which are the ValueDICE reference's. ``--reprdice-set
 ``--valuedice-set`` override them field by field; ``--reference-dice`` drops them.
 
 Three dual steps per update, the telescoped initial term and a Q slope of 0.1 give the start
-of each episode, where the Go2 imitators fell, its share of the actor's step
-(``benchmarks/critic_probe.py``). Measured at 30k updates on "real"
-(benchmarks/results/2026-12-14/session14.md, session15.md): with them neither learner fell
-on go2-trot in 60 episodes over seeds 0-2, where three dual steps alone left ReprValueDICE
-0.40 falls per episode; on go2-walk and go2-turn their gaits come within about one stock
-standard deviation, closer than the reference's defaults reach in 100k updates."""
+of each episode its share of the actor's step (``lab/critic_probe.py`` shows that share).
+What they measured against the reference's defaults is on docs/results/go2.md."""
 EVAL_SEED_STRIDE = 1000
 """Evaluation seeds of different training seeds lie this far apart, so no initial state is
 shared between them."""
@@ -113,8 +109,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "/representation (default: pre-train inline on the 'sim' data)")
     parser.add_argument("--repr-negatives", choices=("all", "expert"), default="all",
                         help="negatives of ReprValueDICE's inline pre-training (default all: "
-                             "with expert negatives the simulator data's positive pairs grew "
-                             "without bound here, phi^T mu 3.5e8 after 3k updates)")
+                             "with expert negatives phi^T mu has no bound at simulator next "
+                             "states off the expert states' support)")
     parser.add_argument("--reprdice-set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a ReprValueDICE config field (repeatable), e.g. "
                              "normalizer=representation")
@@ -174,7 +170,7 @@ def representation_problem(args: argparse.Namespace) -> str | None:
     """Why ``--representation`` cannot serve every ReprValueDICE run of this call (the first
     reason found), or None when it can."""
     from reprdice import envs
-    from reprdice.algos.representation import Representation
+    from reprdice.algos.representation_artifact import Representation
 
     for task in args.tasks:
         spec = envs.get_spec(task)
@@ -221,7 +217,7 @@ def ensure_data(task: str, args: argparse.Namespace) -> tuple[Path, Path]:
 
 def evaluate_policy(policy: Any, task: str, seed: int, args: argparse.Namespace
                     ) -> list[dict[str, float]]:
-    from reprdice.evaluate import evaluate
+    from reprdice.evaluation.protocol import evaluate
 
     result = evaluate(policy, task, args.episodes, seed=seed * EVAL_SEED_STRIDE,
                       env_options=_options(REAL, args))
@@ -321,18 +317,18 @@ def trained_runs(results: dict[str, dict[str, list[dict[str, float]]]]
 
 
 def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list[str]:
-    """The issue's targets (set for ReprValueDICE) checked for every trained method against
-    the stock controller, task by task, over all seeds' episodes.
+    """The Go2 targets (no falls, each gait metric within one stock standard deviation,
+    velocity and yaw-rate tracking errors at most 1.5x the stock controller's) checked for
+    every trained method against the stock controller, task by task, over all seeds'
+    episodes.
 
     Each gait gap is measured against two scales of the stock gait: its std between
     episodes (the table's), and, where the episodes carry it, its spread within an episode
-    (:func:`within_episode_spread`). In simulation the first is 5-45 times the smaller
-    (go2-trot height: 0.006 against 0.13 cm); the paper's own stock figures (+-2.2 cm,
-    3.3 %, 12.2 %) are of the size of the second.
+    (:func:`within_episode_spread`); docs/results/go2.md says why both.
 
-    Not pooled over tasks: the stock std over the three tasks is mostly the gap between them
-    (2.5 cm of height, 25 points of air time), so a pooled check passes a gait that misses on
-    one task by several of that task's own standard deviations (go2-trot, sessions 14-18).
+    Not pooled over tasks: the stock std over the three tasks is mostly the gap between
+    them (their gaits differ), so a pooled check would pass a gait that misses on one task
+    by several of that task's own standard deviations.
     """
     if "stock" not in results:
         return []
@@ -364,7 +360,7 @@ def target_checks(results: dict[str, dict[str, list[dict[str, float]]]]) -> list
 def within_episode_spread(episodes: list[dict[str, float]]) -> dict[str, float]:
     """Gait metric -> the mean over ``episodes`` of its spread within each episode
     (:data:`reprdice.envs.go2.metrics.SPREADS`), for the metrics every episode has it for
-    (episodes recorded before session 24 have none)."""
+    (episodes recorded before the spreads were measured have none)."""
     return {k: float(np.mean([e[spread] for e in episodes])) for k, spread in SPREADS.items()
             if episodes and all(spread in e for e in episodes)}
 
@@ -415,9 +411,9 @@ def falls_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
 def gait_by_seed(results: dict[str, dict[str, list[dict[str, float]]]],
                  seeds: dict[str, dict[str, list[int]]]) -> list[str]:
     """How many stock standard deviations each trained method's gait is off, seed by seed,
-    against the stock controller's episodes of the same evaluation seeds. On go2-trot, whose
-    stock height varies by 0.005 cm, one training seed lands beyond one std of it by chance
-    (BC included, session 19); the seeds' spread says how much a pooled check rests on."""
+    against the stock controller's episodes of the same evaluation seeds. Where the stock gait
+    barely varies between episodes (go2-trot's height), one training seed can land beyond one
+    std of it by chance; the seeds' spread says how much a pooled check rests on."""
     if "stock" not in results:
         return []
     lines = []
@@ -671,7 +667,7 @@ def main(argv: list[str] | None = None) -> int:
     from reprdice.algos import ALGORITHMS
     from reprdice.data.io import atomic_write
     from reprdice.envs.go2.stock import stock_controller
-    from reprdice.rollouts import record_rollout
+    from reprdice.evaluation.recording import record_rollout
 
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()

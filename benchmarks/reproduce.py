@@ -327,7 +327,7 @@ def execute(job: Job, budget: Budget) -> str:
     import torch
 
     from reprdice.algos.base import load_imitation_data
-    from reprdice.algos.representation import interrupted_step, pretrain
+    from reprdice.training.pretraining import interrupted_step, pretrain
     from reprdice.training import JsonlSink, train
 
     torch.set_num_threads(1)
@@ -458,7 +458,7 @@ def _held_out_rows(task: str, expert_dataset: str,
 def held_out_action_error(run: Path) -> float | None:
     """The final policy's action MSE on the held-out expert episodes, as the training loop
     now logs it, for runs that finished before it did (None without held-out episodes)."""
-    from reprdice.evaluate import action_error
+    from reprdice.evaluation.protocol import action_error
     from reprdice.policies import ActorPolicy
 
     saved = json.loads((run / "config.json").read_text())

@@ -41,8 +41,8 @@ KEYS = ("loss", "q_value", "grad_norm", "entropy", "wall_time_s")
 
 # ------------------------------------------------------------------ set-up helpers
 def make_jobs(url: str, count: int) -> list[int]:
-    from app.db import make_engine, make_session_factory, migrate
-    from app.models import Job
+    from app.storage.engine import make_engine, make_session_factory, migrate
+    from app.storage.models import Job
 
     engine = make_engine(url)
     migrate(engine)
@@ -73,8 +73,8 @@ def raw_connect(path: Path) -> sqlite3.Connection:
 
 # ------------------------------------------------------------------ ingest
 def _ingest_store(url: str, job_id: int, steps: int, records_per_flush: int, queue) -> None:
-    from app.db import make_engine
-    from app.sink import DatabaseSink
+    from app.storage.engine import make_engine
+    from app.jobs.sink import DatabaseSink
 
     engine = make_engine(url)
     # flush_every_s=inf with max_buffered: a flush every `records_per_flush` records.
@@ -119,8 +119,8 @@ def ingest(target, args_of, clients: int) -> float:
 
 # ------------------------------------------------------------------ reads
 def fill_curves(url: str, raw: sqlite3.Connection, job_ids: list[int], points: int) -> None:
-    from app.db import make_engine
-    from app.metric_store import MetricWriter
+    from app.storage.engine import make_engine
+    from app.storage.metric_store import MetricWriter
 
     engine = make_engine(url)
     steps = np.arange(points, dtype=np.int64) * 10
@@ -322,8 +322,8 @@ def main() -> None:
         rows.append(("bytes per stored point", f"{ours_bytes:.1f}", f"{base_bytes:.1f}",
                      f"{ours_bytes / base_bytes:.2f}"))
 
-        from app.db import make_engine
-        from app.metric_store import downsample, read_series
+        from app.storage.engine import make_engine
+        from app.storage.metric_store import downsample, read_series
 
         curve_jobs = make_jobs(url, 20)
         raw = raw_connect(raw_path)

@@ -1,4 +1,4 @@
-"""Updates per second of pre-training, ReprValueDICE and ValueDICE at the issue's sizes
+"""Updates per second of pre-training, ReprValueDICE and ValueDICE at the paper's sizes
 (k = 1024, hidden 256x2, batch 256), on 1 and 2 threads, against a float32 matmul measured in
 the same run.
 
@@ -23,12 +23,12 @@ The columns:
   upd/s        wall-clock updates per second
   upd/cpu-s    updates per second of this process's CPU time divided by the thread count:
                what the run reaches on cores of its own. While other processes share the
-               cores (the expert trainings here), wall-clock rates are contaminated and this
+               cores (other trainings, say), wall-clock rates are contaminated and this
                is the figure to compare
   GFLOP/upd    matrix-product FLOPs of one update
   GFLOP/s      GFLOP/upd x upd/cpu-s; 'matmul' is a float32 1024^3 matmul on the same clock,
                measured just before the row, and 'share' their ratio
-  authors      the authors' PyTorch code on these machines (issue 3): updates per second
+  authors      the authors' PyTorch code, measured once on a 2-core CPU: updates per second
   x authors    upd/cpu-s over the authors' rate
   x norm.      the same ratio after scaling both by their matmul speed (ours measured here,
                theirs 120 / 200 GFLOP/s on 1 / 2 threads)
@@ -52,14 +52,14 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from reprdice.algos.base import ImitationData
 from reprdice.algos.repr_valuedice import ReprValueDICE, ReprValueDICEConfig
-from reprdice.algos.representation import (Representation, RepresentationConfig,
-                                           make_learner)
+from reprdice.algos.representation import RepresentationConfig, make_learner
+from reprdice.algos.representation_artifact import Representation
 from reprdice.algos.valuedice import ValueDICE, ValueDICEConfig
 from reprdice.data import EpisodeDataset, Normalizer
 from reprdice.nets import DynamicsRepresentation, flush_denormals
 
-# The authors' code on these machines (issue 3): updates/s on 1 and 2 threads, and the
-# float32 matmul speed those were measured against.
+# The authors' code, measured once on a 2-core CPU at these sizes: updates/s on 1 and 2
+# threads, and the float32 matmul speed of that machine (GFLOP/s), which "x norm." scales by.
 AUTHORS = {"pretrain": {1: 36.0, 2: 50.0}, "reprdice": {1: 20.0, 2: 26.0},
            "valuedice": {1: 33.0, 2: 45.0}}
 AUTHORS_MATMUL = {1: 120.0, 2: 200.0}
@@ -138,7 +138,7 @@ def builders(k: int, hidden: tuple[int, ...], batch: int,
         representation = Representation(nets, normalizer, RepresentationConfig(feature_dim=k))
         config = ReprValueDICEConfig(actor_hidden=hidden, f_hidden=hidden, batch_size=batch,
                                      precision=precision, **overrides)
-        return ReprValueDICE(config, data, representation, 0, device, "synthetic")
+        return ReprValueDICE(config, data, representation, 0, device)
 
     def valuedice(**overrides):
         config = ValueDICEConfig(hidden=hidden, actor_hidden=hidden, batch_size=batch,

@@ -298,10 +298,12 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_pretrain(args: argparse.Namespace) -> None:
     from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import (META_FILE, RepresentationConfig, action_ranking_text,
-                                               pretrain)
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.algos.representation_artifact import META_FILE
+    from reprdice.evaluation.ranking import action_ranking_text
     from reprdice.training import RunError
-    from reprdice.training.loop import pretraining_output, resolve_device
+    from reprdice.training.loop import resolve_device
+    from reprdice.training.pretraining import pretrain, pretraining_output
 
     out = Path(args.out)
     if (out / META_FILE).exists():
@@ -352,15 +354,15 @@ def load_any_policy(task: str, source: str):
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
-    from reprdice.evaluate import evaluate
+    from reprdice.evaluation.protocol import evaluate
 
     env_options = _env_options(args)
     policy = load_any_policy(args.task, args.policy)
     result = evaluate(policy, args.task, args.episodes, seed=args.seed,
                       deterministic=args.policy != "random", env_options=env_options)
     if args.record is not None:
-        from reprdice.evaluate import EVAL_SEED_OFFSET
-        from reprdice.rollouts import record_rollout
+        from reprdice.evaluation.protocol import EVAL_SEED_OFFSET
+        from reprdice.evaluation.recording import record_rollout
         record_rollout(policy, args.task, seed=EVAL_SEED_OFFSET + args.seed,
                        deterministic=args.policy != "random",
                        env_options=env_options).save(args.record / "episode_0.npz")
@@ -405,7 +407,7 @@ def cmd_algos(args: argparse.Namespace) -> None:
 
 
 def cmd_experts(args: argparse.Namespace) -> None:
-    from reprdice.experts import manifest
+    from reprdice.evaluation.reference_returns import manifest
 
     data = manifest()
     if args.json:

@@ -31,7 +31,7 @@ def check_precision(precision: str) -> None:
 
 BFLOAT16_WITHOUT_HARDWARE = (
     "precision=bfloat16 on a CPU without bfloat16 matrix instructions (AVX-512 BF16 or AMX): "
-    "its products are emulated, measured 14-21x slower than float32 on an AVX2 AMD EPYC; "
+    "its products are emulated, many times slower than float32; "
     "use precision=float32 on this machine")
 
 
@@ -73,10 +73,10 @@ def flush_denormals() -> None:
     """Flush subnormal floats to zero in this process's CPU math (SSE3 FTZ/DAZ).
 
     Softplus heads push some features towards zero and their products into the subnormal
-    range (below 1.2e-38), which x86 CPUs compute in microcode: measured here, pre-training
-    at k = 1024 fell from 25 to 1 update/s after about a thousand updates. Flushed, the
-    losses agree to every printed digit and the rate stays flat. Process-wide, so it is
-    called by the training entry points, not at import. No effect on GPUs.
+    range (below 1.2e-38), which x86 CPUs compute in microcode, many times slower than
+    normal floats; values that small add nothing the losses can show.
+    Process-wide, so it is called by the training entry points, not at import. No effect on
+    GPUs.
     """
     torch.set_flush_denormal(True)
 

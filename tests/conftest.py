@@ -5,12 +5,17 @@ library's tests run without the 'app' extra installed."""
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 import torch
+
+# The library's test helpers (algo_support) serve the app's, the benchmarks' and the lab's
+# tests too: importable from every test folder, as this file is (pytest's rootdir conftest).
+sys.path.insert(0, str(Path(__file__).resolve().parent / "reprdice"))
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # Jobs started by tests must not fight the machine's other work for threads.

@@ -11,11 +11,11 @@ from fastapi import Depends, Request
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from app.db import session_scope
-from app.scheduler import Scheduler
+from app.jobs.scheduler import Scheduler
 from app.services.cache import JobListCache
-from app.viewer import ViewerService
+from app.services.viewer import ViewerService
 from app.settings import Settings
+from app.storage.engine import session_scope
 
 
 def get_app_settings(request: Request) -> Settings:

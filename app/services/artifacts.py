@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from app.models import Job
+from app.storage.models import Job
 
 KINDS = {".pt": "checkpoint", ".npz": "dataset", ".mp4": "video", ".jsonl": "metrics",
          ".log": "log", ".json": "config", ".html": "export"}
+MEDIA_TYPES = {".mp4": "video/mp4", ".json": "application/json", ".html": "text/html",
+               ".jsonl": "application/x-ndjson", ".log": "text/plain"}
 
 
 def artifact_kind(path: Path) -> str:
@@ -17,6 +19,11 @@ def artifact_kind(path: Path) -> str:
     if path.suffix == ".npz" and path.parent.name == "rollouts":
         return "projection" if path.stem.startswith("projection") else "rollout"
     return KINDS.get(path.suffix, "other")
+
+
+def media_type(path: Path) -> str:
+    """The Content-Type a download of the file is served with."""
+    return MEDIA_TYPES.get(path.suffix, "application/octet-stream")
 
 
 def list_artifacts(job: Job) -> list[tuple[str, Path]]:

@@ -13,7 +13,7 @@ import time
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.models import Job
+from app.storage.models import Job
 
 
 class JobListCache:

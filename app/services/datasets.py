@@ -10,8 +10,8 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import Job, JobStatus
 from app.settings import Settings
+from app.storage.models import Job, JobStatus
 
 
 def _describe(path: Path) -> dict[str, Any]:

@@ -9,10 +9,10 @@ from typing import Any
 from sqlalchemy import Text, cast, func, or_, select
 from sqlalchemy.orm import Session
 
-from app.job_kinds import ConfigError, describe, validate_config
-from app.models import Job, JobStatus
-from app.scheduler import log_path
+from app.jobs.kinds import ConfigError, describe, validate_config
+from app.jobs.scheduler import log_path
 from app.settings import Settings
+from app.storage.models import Job, JobStatus
 
 
 class NotFound(LookupError):

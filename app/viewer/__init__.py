@@ -1,60 +1,7 @@
-"""The viser inspector the server starts on its own port, and which rollout it shows."""
+"""Playback and pictures of rollouts: the viser inspector, one state per browser client
+(``inspector``, ``scene``), its standalone HTML export (``export``), MP4 videos rendered
+headless (``rendering``) and the 3-D projections of features it shows (``projections``).
 
-from __future__ import annotations
-
-from pathlib import Path
-from typing import Any
-
-from sqlalchemy import select
-from sqlalchemy.orm import Session
-
-from app.models import Job, JobStatus
-from app.services.artifacts import list_artifacts
-from app.settings import Settings
-
-
-class ViewerService:
-    """Finds a job's rollout (its own, else that of its newest render job) and loads it."""
-
-    def __init__(self, settings: Settings) -> None:
-        from app.viewer.inspector import Inspector
-
-        self.inspector = Inspector(settings.host, settings.viewer_port)
-        self.port = self.inspector.port
-
-    def load_job(self, job: Job, session: Session, rollout: str | None = None) -> None:
-        source = job
-        rollouts = _rollouts(job)
-        if not rollouts:
-            child = session.scalars(select(Job).where(
-                Job.parent_id == job.id, Job.kind == "evaluate",
-                Job.status == JobStatus.SUCCEEDED).order_by(Job.id.desc()).limit(1)).first()
-            if child is not None:
-                source, rollouts = child, _rollouts(child)
-        if not rollouts:
-            raise FileNotFoundError(f"job {job.id} has no recorded rollout; run an evaluate job")
-        name = rollout or next(iter(rollouts))
-        if name not in rollouts:
-            raise FileNotFoundError(f"job {source.id} has no rollout {name!r}")
-        root = Path(source.run_dir)
-        export = root / Path(name).with_suffix(".html")
-        self.inspector.load(rollouts[name], root / "rollouts" / "projection.npz",
-                            label=f"job {source.id} {Path(name).stem}",
-                            export_url=(f"/api/jobs/{source.id}/artifacts/"
-                                        f"{export.relative_to(root).as_posix()}"
-                                        if export.exists() else None))
-
-    def state(self) -> dict[str, Any]:
-        return self.inspector.state()
-
-    def stop(self) -> None:
-        self.inspector.stop()
-
-
-def _rollouts(job: Job) -> dict[str, Path]:
-    return {name: path for name, path in list_artifacts(job)
-            if name.startswith("rollouts/episode_") and name.endswith(".npz")}
-
-
-def start_viewer(settings: Settings) -> ViewerService:
-    return ViewerService(settings)
+Nothing here touches the database or the job queue: :mod:`app.services.viewer` decides
+which rollout the inspector shows, and the evaluate job's runner writes the files.
+"""

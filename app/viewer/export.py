@@ -25,7 +25,7 @@ def export_html(rollout_path: Path, projection_path: Path | None, out: Path,
                 episode: int = 0) -> Path:
     import viser
 
-    from reprdice.rollouts import Rollout
+    from reprdice.evaluation.recording import Rollout
 
     rollout = Rollout.load(rollout_path)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)

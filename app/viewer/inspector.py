@@ -99,7 +99,7 @@ class Inspector:
     # ------------------------------------------------------------------ loading
     def load(self, rollout_path: Path, projection_path: Path | None, label: str,
              export_url: str | None = None) -> None:
-        from reprdice.rollouts import Rollout
+        from reprdice.evaluation.recording import Rollout
 
         rollout = Rollout.load(rollout_path)
         episode = int(rollout_path.stem.rsplit("_", 1)[-1]) if "_" in rollout_path.stem else 0

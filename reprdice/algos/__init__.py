@@ -21,10 +21,13 @@ class AlgorithmEntry:
     name: str
     config_cls: type
     build: Callable[..., Learner]
-    """``build(data, config, seed, device[, representation=DIR]) -> Learner``."""
+    """``build(data, config, seed, device[, representation=...]) -> Learner``."""
     summary: str
     uses_representation: bool = False
-    """Whether ``build`` accepts ``representation=`` (a pre-trained representation to reuse)."""
+    """Whether the learner works on a pre-trained dynamics representation: ``build`` then
+    takes ``representation=`` (a :class:`~reprdice.algos.representation_artifact.Representation`),
+    and ``config_cls`` has a ``representation_config`` property, the config the training
+    loop pre-trains one with when a run names none."""
 
 
 ALGORITHMS: dict[str, AlgorithmEntry] = {

@@ -34,9 +34,8 @@ class BCConfig:
     batch_size: int = 256
     """Expert transitions per update."""
     weight_decay: float = 0.0
-    """L2 weight decay of Adam (``torch.optim.Adam(weight_decay=)``: added to the gradient).
-    Li et al., "Rethinking ValueDice" (2022), report that with it BC nearly matches the
-    expert from one trajectory; 0 keeps the plain BC of the ValueDICE paper."""
+    """L2 weight decay of Adam (added to the gradient), the regularised BC of Li et al.,
+    "Rethinking ValueDice" (2022); 0 keeps the plain BC of the ValueDICE paper."""
 
 
 def bc_loss(actor: TanhGaussianActor, observations: torch.Tensor, actions: torch.Tensor,

@@ -9,15 +9,15 @@ nu. With x = gamma Q(s', a') - Q(s, a) and a' ~ pi(.|s'), a0 ~ pi(.|s0)::
 (:func:`reprdice.algos.dice.dice_objective`). The dual descends, the policy ascends; both
 gradients are read from one graph and applied simultaneously with separate Adam optimisers
 (Q: 1e-3, actor: 1e-5), as in the reference (``update_order="alternating"``: the dual
-steps first and the policy steps on the updated Q, :func:`reprdice.algos.dice.dice_step`).
+steps first and the policy steps on the updated Q, :func:`reprdice.algos.minmax.dice_step`).
 ``actor_average=d`` makes the policy an exponential moving average of the actor's weights
-instead of its last iterate (:func:`reprdice.algos.dice.check_actor_average`).
+instead of its last iterate (:func:`reprdice.algos.minmax.average_into`).
 
 As the reference: Q is a 256x256 ReLU MLP on (s, a) with orthogonal initialisation and no
 output bias; initial states are the batch's expert states (``initial_states="next_states"``
 takes its next states and reuses a', ``"starts"`` the demonstrations' first states,
 ``"telescoped"`` estimates the initial term as E[Q(s, a) - gamma Q(s', a')] over the
-batch's transitions, :func:`reprdice.algos.dice.check_initial_states`); the
+batch's transitions); the
 actor is the reference's too (orthogonal initialisation, log-std squashed by tanh into
 [-5, 2], :func:`reprdice.nets.reference_actor`); actions of the policy are reparameterised
 samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
@@ -44,23 +44,25 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import (DICEOptions, MinMaxUpdate, action_anchor, dice_objective,
-                                 gradient_penalty, interpolate)
+from reprdice.algos.dice import action_anchor, dice_objective, gradient_penalty, interpolate
+from reprdice.algos.dice_options import DICEOptions
+from reprdice.algos.minmax import MinMaxUpdate
 from reprdice.data import Batch, Normalizer, TransitionSampler
+from reprdice.config import option
 from reprdice.nets import (autocast, make_actor, mlp, orthogonal_init_,
                            orthogonal_regularization)
 
 
 @dataclass(frozen=True)
 class ValueDICEConfig(DICEOptions):
-    """ValueDICE's options: the shared DICE ones (:class:`reprdice.algos.dice.DICEOptions`)
+    """ValueDICE's options: the shared DICE ones (:class:`reprdice.algos.dice_options.DICEOptions`)
     and its nu network's."""
 
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
     """Hidden layer widths of the Q (nu) network."""
-    q_lr: float = 1e-3
+    q_lr: float = option(1e-3, gt=0.0)
     """Adam learning rate of Q."""
-    replay_weight: float = 0.1
+    replay_weight: float = option(0.1, ge=0.0, le=1.0)
     """Mixture weight of auxiliary ("replay") data in the objective, when there is any."""
 
 

@@ -50,7 +50,10 @@ Minari (:func:`import_minari`)
     directory, one of the two files, or a dataset id of the local Minari store
     (``$MINARI_DATASETS_PATH``, default ``~/.minari/datasets``). Observations and actions
     must be flat (1-D) Box spaces; a Dict observation space is refused with a message saying
-    so. An episode's flags are those of its last step (a termination wins when both are
+    so. A dataset that records the environment it was collected on (its env spec's id,
+    kept as ``minari_env_id``) must name the task's own gymnasium environment (any version):
+    HalfCheetah data is refused for walker2d although both have 17 and 6 features. An
+    episode's flags are those of its last step (a termination wins when both are
     set); a flag set before the last step means the file is inconsistent and is refused.
 """
 
@@ -66,7 +69,7 @@ import h5py
 import numpy as np
 
 from reprdice.data.dataset import DatasetError, EpisodeDataset
-from reprdice.envs import TaskSpec, get_spec
+from reprdice.envs import TaskSpec, get_spec, names
 
 IMPORT_FORMATS = ("valuedice", "d4rl", "minari")
 """Names accepted by :func:`import_dataset`."""
@@ -226,6 +229,8 @@ def import_minari(src: PathLike, task: str) -> EpisodeDataset:
                            f"({type(error).__name__}: {error})") from None
     _flat_box(where, "observations", dataset.observation_space, spec.obs_dim, spec.name)
     _flat_box(where, "actions", dataset.action_space, spec.act_dim, spec.name)
+    env_id = _minari_env_id(dataset)
+    _check_env_id(where, env_id, spec)
 
     episodes = []
     try:
@@ -239,7 +244,7 @@ def import_minari(src: PathLike, task: str) -> EpisodeDataset:
         raise DatasetError(f"{where}: the dataset holds no episodes")
     meta = _metadata("minari", data_dir, spec, rewards_available=True,
                      minari_dataset_id=str(dataset.id),
-                     minari_version=str(dataset.minari_version))
+                     minari_version=str(dataset.minari_version), minari_env_id=env_id)
     return _build(where, episodes, meta)
 
 
@@ -265,6 +270,45 @@ def _minari_data_dir(src: PathLike) -> Path:
         return local.resolve()
     raise DatasetError(f"{src}: no such Minari dataset directory, nor a dataset id in the "
                        f"local Minari store {root}")
+
+
+def _minari_env_id(dataset: Any) -> str | None:
+    """The id of the environment a Minari dataset was collected on, None if it records none."""
+    try:
+        env_spec = dataset.env_spec
+    except Exception:  # a recorded spec that does not parse says nothing usable either
+        return None
+    return None if env_spec is None else str(env_spec.id)
+
+
+def _env_name(env_id: str) -> str:
+    # "Hopper-v5" -> "Hopper": the version may differ, the environment may not.
+    from gymnasium.envs.registration import parse_env_id
+
+    try:
+        namespace, name, _ = parse_env_id(env_id)
+    except Exception:
+        return env_id
+    return f"{namespace}/{name}" if namespace else name
+
+
+def _check_env_id(where: str, env_id: str | None, spec: TaskSpec) -> None:
+    """Refuse data recorded on another environment than ``spec``'s, even of the same sizes:
+    on the task's own gymnasium environment (any version) it fits; a task of reprdice's
+    own refuses data of an environment another task is built on."""
+    if env_id is None:
+        return
+    name = _env_name(env_id)
+    if spec.gym_id is not None and name == _env_name(spec.gym_id):
+        return
+    owners = [task for task in names() if get_spec(task).gym_id is not None
+              and _env_name(get_spec(task).gym_id) == name]
+    if spec.gym_id is None and not owners:
+        return  # an environment no task is built on: nothing to compare with
+    recorded = f"{env_id}" + (f" (task {owners[0]})" if owners else "")
+    expected = f"{spec.gym_id}, the environment of task {spec.name}" if spec.gym_id else (
+        f"task {spec.name}")
+    raise DatasetError(f"{where}: the dataset was recorded on {recorded}, not on {expected}")
 
 
 def _minari_episode(where: str, episode: Any, spec: TaskSpec) -> dict[str, Any]:

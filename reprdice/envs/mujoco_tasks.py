@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -13,11 +12,16 @@ import numpy as np
 from reprdice.envs.registry import TaskSpec, register
 
 
-class UnitActionWrapper(gym.ActionWrapper):
-    """Exposes actions in [-1, 1] and maps them affinely onto the env's own bounds."""
+class UnitActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """Exposes actions in [-1, 1] and maps them affinely onto the env's own bounds.
+
+    It records its constructor arguments, so ``env.spec`` names it and ``env.spec.make()``
+    (gymnasium's ``check_env``, vector environments) rebuilds the wrapped task.
+    """
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ActionWrapper.__init__(self, env)
         box = env.action_space
         assert isinstance(box, gym.spaces.Box)
         self._low = box.low.astype(np.float64)
@@ -67,4 +71,5 @@ for _name, (_gym_id, _kwargs, _obs_dim, _act_dim) in _MUJOCO.items():
         max_episode_steps=1000,
         family="mujoco",
         description=f"gymnasium {_gym_id}" + (" without contact forces" if _kwargs else ""),
+        gym_id=_gym_id,
     ))

@@ -35,6 +35,9 @@ class TaskSpec:
     episode_metrics: Callable[[Any], dict[str, float]] | None = None
     """Task-specific metrics of one episode (an ``EpisodeRecord`` kept with its step
     infos), which evaluation reports beside the return; None for none."""
+    gym_id: str | None = None
+    """The gymnasium environment id the task is built on (``Hopper-v5``), which importers
+    compare with the env id a dataset records; None for tasks of reprdice's own."""
 
 
 _REGISTRY: dict[str, TaskSpec] = {}

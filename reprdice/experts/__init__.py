@@ -1,11 +1,9 @@
-"""The shipped experts: SAC policies trained here, their medium-quality snapshots, and the
-manifest of their measured returns (the reference for normalised scores).
+"""The shipped experts: SAC policies trained here and their medium-quality snapshots.
 
 Weights live in ``weights/{task}_{quality}.pt`` (reprdice policy files, no
-stable-baselines3 needed); ``manifest.json`` records for each task the 20-episode mean and
-std return of the expert, the medium policy and the uniform random policy, and where the
-weights came from. ``python -m reprdice.experts.build`` regenerates both from a SAC
-training directory.
+stable-baselines3 needed); ``manifest.json`` beside them records each policy's returns, the
+reference of the normalised score (read by :mod:`reprdice.evaluation.reference_returns`).
+``python -m reprdice.experts.build`` regenerates both from a SAC training directory.
 
 The Go2 tasks ship no weights of their own: their expert is the stock controller
 (:func:`reprdice.envs.go2.stock.stock_controller`, also reachable as the policy name
@@ -16,10 +14,7 @@ The Go2 tasks ship no weights of their own: their expert is the stock controller
 
 from __future__ import annotations
 
-import functools
-import json
 from pathlib import Path
-from typing import Any
 
 from reprdice import envs
 from reprdice.policies import ActorPolicy, Policy, RandomPolicy
@@ -29,15 +24,6 @@ POLICY_NAMES = (*QUALITIES, "stock")
 """Names of shipped policies; ``stock`` is the Go2 tasks' stock controller (their expert)."""
 PACKAGE_DIR = Path(__file__).resolve().parent
 WEIGHTS_DIR = PACKAGE_DIR / "weights"
-MANIFEST_PATH = PACKAGE_DIR / "manifest.json"
-
-
-@functools.cache
-def manifest() -> dict[str, Any]:
-    """Task -> quality -> {mean, std, episodes, ...}; empty when nothing is shipped yet."""
-    if not MANIFEST_PATH.exists():
-        return {}
-    return json.loads(MANIFEST_PATH.read_text())
 
 
 def _is_go2(task: str) -> bool:

@@ -24,8 +24,9 @@ import torch
 from reprdice import envs
 from reprdice.data.io import atomic_write
 from reprdice.data.normalizer import Normalizer
-from reprdice.evaluate import evaluate
-from reprdice.experts import MANIFEST_PATH, WEIGHTS_DIR, weights_path
+from reprdice.evaluation.protocol import evaluate
+from reprdice.evaluation.reference_returns import MANIFEST_PATH
+from reprdice.experts import WEIGHTS_DIR, weights_path
 from reprdice.experts.sac_training import default_state_dir
 from reprdice.nets import TanhGaussianActor
 from reprdice.policies import ActorPolicy, RandomPolicy

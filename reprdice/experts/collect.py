@@ -22,9 +22,9 @@ from typing import Any
 from reprdice import envs
 from reprdice.data import EpisodeDataset, load_dataset, read_metadata, save_dataset
 from reprdice.data.dataset import DatasetError
+from reprdice.evaluation.episodes import run_episodes
 from reprdice.experts import QUALITIES, load_policy, weights_path
 from reprdice.paths import datasets_dir
-from reprdice.rollout import run_episodes
 
 DEFAULT_EPISODES = {"expert": 40, "medium": 160, "random": 40}
 # Actions the policy of each quality takes while collecting.

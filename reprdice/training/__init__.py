@@ -1,4 +1,5 @@
-"""The shared training loop, run directories and metric sinks."""
+"""Every loop (imitation in :mod:`~reprdice.training.loop`, representation pre-training in
+:mod:`~reprdice.training.pretraining`), run directories and metric sinks."""
 
 from reprdice.training.loop import RunConfig, RunError, train
 from reprdice.training.sinks import ConsoleSink, JsonlSink, MemorySink, MetricSink, MultiSink

@@ -6,10 +6,12 @@ A run directory holds::
     metrics.jsonl   one JSON object a line: {"step": ..., <metric>: ...}
     checkpoint.pt   latest checkpoint: learner state, step, wall time (atomic writes)
     policy.pt       the final policy (reprdice policy file)
-    representation/ ReprValueDICE's representation when the run pre-trained it itself (an
-                    artifact like ``reprdice pretrain``'s)
+    representation/ the representation a ReprValueDICE run given none pre-trains first (an
+                    artifact like ``reprdice pretrain``'s, with its own metrics.jsonl and,
+                    while it runs, checkpoint.pt)
     summary.json    final evaluation: return_mean, return_std, normalized_score, steps,
-                    action_mse_demos and action_mse_held_out, ...
+                    action_mse_demos and action_mse_held_out, wall_time_s (the run's, its
+                    pre-training included), ...
 
 Every evaluation also logs ``eval/action_mse_demos`` (the policy's mean action against the
 demonstrations it imitates) and ``eval/action_mse_held_out`` (against expert episodes it
@@ -24,10 +26,8 @@ uses the same seeded initial states.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import time
-from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,10 +37,11 @@ import torch
 
 from reprdice.algos import get_algorithm, make_config
 from reprdice.algos.base import ImitationData, Learner, load_imitation_data
-from reprdice.algos.representation import META_FILE, action_ranking_text, interrupted_step
+from reprdice.algos.representation_artifact import Representation
 from reprdice.data.io import atomic_write
-from reprdice.evaluate import action_error, evaluate
+from reprdice.evaluation.protocol import action_error, evaluate
 from reprdice.nets import default_device, flush_denormals
+from reprdice.training.pretraining import load_representation, pretrain, pretrain_into
 from reprdice.training.sinks import JsonlSink, MetricSink, MultiSink
 
 INLINE_REPRESENTATION = "representation"
@@ -120,20 +121,35 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def build_learner(config: RunConfig, progress: bool = False
-                  ) -> tuple[Learner, dict[str, Any], ImitationData]:
-    entry = get_algorithm(config.algo)
-    algo_config = make_config(config.algo, config.algo_config)
+def load_run_data(config: RunConfig, progress: bool = False) -> ImitationData:
+    """The expert (and auxiliary) data ``config`` imitates, with its provenance."""
     data = load_imitation_data(config.task, config.expert_episodes, config.expert_dataset,
                                tuple(config.aux_datasets), progress=progress,
                                env_options=config.env_options)
     if config.representation is not None:
         data.provenance["representation"] = config.representation
-    learner = entry.build(data, algo_config, seed=config.seed,
-                          device=resolve_device(config.device),
-                          **({"representation": config.representation}
-                             if config.representation is not None else {}))
-    return learner, {"algo_config": asdict(algo_config), "data": data.provenance}, data
+    return data
+
+
+def build_learner(algo: str, data: ImitationData, algo_config: Any, seed: int,
+                  device: torch.device | str,
+                  representation: str | Path | Representation | None = None) -> Learner:
+    """The learner of ``algo`` on ``data``. An algorithm that works on a representation gets
+    ``representation`` (an artifact directory or a loaded one); without one it gets a fresh
+    pre-training of its config's ``representation_config`` on ``data``, in memory (no
+    checkpoints: :func:`train` pre-trains into the run directory instead)."""
+    entry = get_algorithm(algo)
+    device = torch.device(device)
+    if not entry.uses_representation:
+        if representation is not None:
+            raise RunError(f"algorithm {algo} does not use a pre-trained representation")
+        return entry.build(data, algo_config, seed=seed, device=device)
+    if representation is None:
+        representation = pretrain(data, algo_config.representation_config, seed, device)
+    elif not isinstance(representation, Representation):
+        representation = load_representation(representation, data.obs_dim, data.act_dim, device)
+    return entry.build(data, algo_config, seed=seed, device=device,
+                       representation=representation)
 
 
 def action_references(data: ImitationData) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -163,45 +179,63 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     ``stop_after`` ends the call after that many updates in total without finishing the
     run (its checkpoint stays) — the way tests simulate an interruption.
 
-    A learner that pre-trains its own representation (ReprValueDICE without one) does it
-    first, into ``out/representation``: its metrics go to ``representation/metrics.jsonl``
-    and to ``pretrain_sink`` (default ``sink``; a ``pretrain_sink`` is closed once the
-    pre-training is over), its checkpoints to ``representation/checkpoint.pt`` every
-    ``checkpoint_every`` updates, so a run stopped during it resumes it.
+    An algorithm that works on a representation (ReprValueDICE) gets the artifact
+    ``config.representation`` or, without one, its representation is pre-trained first, into
+    ``out/representation``: its metrics go to ``representation/metrics.jsonl`` and to
+    ``pretrain_sink`` (default ``sink``; a ``pretrain_sink`` is closed once the pre-training
+    is over), its checkpoints to ``representation/checkpoint.pt`` every
+    ``checkpoint_every`` updates, so a run stopped during it resumes it. The run's
+    ``wall_time_s`` counts that pre-training too.
     """
     config.validate()
     flush_denormals()
+    entry = get_algorithm(config.algo)
+    algo_config = make_config(config.algo, config.algo_config)
+    device = resolve_device(config.device)
+    data = load_run_data(config, progress=progress)
+    references = action_references(data)
+    pretrains_inline = entry.uses_representation and config.representation is None
+    learner = None
+    if not pretrains_inline:  # a bad option or artifact fails before anything is written
+        learner = build_learner(config.algo, data, algo_config, config.seed, device,
+                                config.representation)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     config_path, checkpoint_path = out / "config.json", out / "checkpoint.pt"
-    learner, resolved, data = build_learner(config, progress=progress)
-    references = action_references(data)
-    full_config = {"run": config.to_json(), **resolved}
+    full_config = {"run": config.to_json(), "algo_config": asdict(algo_config),
+                   "data": data.provenance}
     inline_dir = out / INLINE_REPRESENTATION
-    start_step, wall_before = 0, 0.0
     if checkpoint_path.exists() or inline_dir.is_dir():
         saved = json.loads(config_path.read_text()) if config_path.exists() else {}
         # Compared as JSON: a tuple in the config is the list it was saved as.
         if saved.get("run") != json.loads(json.dumps(full_config["run"])):
             raise RunError(f"{out} holds a different run; choose another --out or delete it")
-    if checkpoint_path.exists():
-        state = torch.load(checkpoint_path, map_location=learner.policy().device,
-                           weights_only=False)
-        learner.load_state_dict(state["learner"])
-        start_step, wall_before = int(state["step"]), float(state["wall_time_s"])
-    elif (out / "summary.json").exists() or ((out / "metrics.jsonl").exists()
-                                             and not inline_dir.is_dir()):
-        # (With its inline pre-training there, the run stopped before its first
-        # checkpoint: it keeps the pre-training and starts its updates again.)
+    if not checkpoint_path.exists() and (
+            (out / "summary.json").exists()
+            or ((out / "metrics.jsonl").exists() and not inline_dir.is_dir())):
+        # (With its inline pre-training there, a run without a checkpoint stopped before
+        # its first one: it keeps the pre-training and starts its updates again.)
         raise RunError(f"{out} already holds a run; choose another --out or delete it")
     atomic_write(config_path, lambda p: p.write_text(json.dumps(full_config, indent=2)))
+    wall_before = 0.0
     try:
-        if getattr(learner, "pretrains_inline", False):
-            _pretrain_inline(learner, inline_dir,
-                             pretrain_sink if pretrain_sink is not None else sink, config, progress)
+        if pretrains_inline:
+            representation = pretrain_into(
+                inline_dir, data, algo_config.representation_config, config.seed, device,
+                sink=pretrain_sink if pretrain_sink is not None else sink,
+                log_every=config.log_every, checkpoint_every=config.checkpoint_every,
+                progress=progress, description="inline pre-training")
+            wall_before = float(representation.provenance.get("wall_time_s", 0.0))
+            learner = entry.build(data, algo_config, seed=config.seed, device=device,
+                                  representation=representation)
     finally:
         if pretrain_sink is not None:
             pretrain_sink.close()
+    start_step = 0
+    if checkpoint_path.exists():
+        state = torch.load(checkpoint_path, map_location=device, weights_only=False)
+        learner.load_state_dict(state["learner"])
+        start_step, wall_before = int(state["step"]), float(state["wall_time_s"])
 
     jsonl = JsonlSink(out / "metrics.jsonl", resume_step=start_step if start_step else None)
     sinks = MultiSink(jsonl, sink) if sink is not None else jsonl
@@ -265,12 +299,6 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
         return {"finished": False, "steps": end_step}
     policy = learner.policy()
     policy.save(out / "policy.pt", extra={"task": config.task, "algo": config.algo})
-    inline = getattr(learner, "inline_representation", None)
-    representation = inline() if inline is not None else None
-    if representation is not None and not (inline_dir / META_FILE).exists():
-        # Pre-trained inside this run: keep it as an artifact, for reuse and for inspection.
-        # (It is there already unless the pre-training ran outside _pretrain_inline.)
-        representation.save(inline_dir)
     assert last_eval is not None
     summary = {
         "algo": config.algo, "task": config.task, "seed": config.seed,
@@ -280,8 +308,8 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
         "eval_episodes": last_eval.episodes, "returns": last_eval.returns,
         "steps": config.steps, "wall_time_s": wall, "finished": True,
     }
-    if representation is not None:
-        summary["representation"] = str(out / INLINE_REPRESENTATION)
+    if pretrains_inline:  # its artifact, reusable like any other
+        summary["representation"] = str(inline_dir)
     if last_eval.metrics is not None:
         summary["metrics"] = last_eval.metrics
     if last_action_errors:
@@ -291,53 +319,6 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=2)))
     checkpoint_path.unlink(missing_ok=True)
     return summary
-
-
-@contextlib.contextmanager
-def pretraining_output(directory: Path, steps: int, description: str, progress: bool,
-                       sink: MetricSink | None = None
-                       ) -> Iterator[tuple[MetricSink, Callable[[int], None] | None]]:
-    """The sink and per-update callback of a pre-training into ``directory``: its
-    ``metrics.jsonl`` (resumed from an interrupted pre-training's checkpoint) plus ``sink``,
-    and with ``progress`` a progress bar that also prints each held-out diagnostic."""
-    resumed = interrupted_step(directory)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        if resumed is not None:
-            print(f"resuming the {description} in {directory} from update {resumed}", flush=True)
-        bar = tqdm(total=steps, initial=resumed or 0, desc=description, unit="upd",
-                   dynamic_ncols=True)
-
-    class Jsonl(JsonlSink):
-        def log(self, step: int, metrics: Mapping[str, float]) -> None:
-            super().log(step, metrics)
-            if bar is not None and "repr/ranking_accuracy" in metrics:
-                bar.write(
-                    f"step {step}: ranking accuracy {metrics['repr/ranking_accuracy']:.3f}"
-                    f"{action_ranking_text(metrics)}, "
-                    f"held-out loss {metrics['repr/heldout_loss']:.4g}")
-
-    jsonl = Jsonl(directory / "metrics.jsonl", resume_step=resumed)
-    try:
-        yield (MultiSink(jsonl, sink) if sink is not None else jsonl,
-               (lambda _: bar.update(1)) if bar else None)
-    finally:
-        jsonl.close()
-        if bar:
-            bar.close()
-
-
-def _pretrain_inline(learner: Any, directory: Path, sink: MetricSink | None, config: RunConfig,
-                     progress: bool) -> None:
-    """The learner's own pre-training, checkpointed in and resumed from ``directory``."""
-    if (directory / META_FILE).exists():
-        learner.pretrain_inline(out=directory)  # finished before the run's first checkpoint
-        return
-    with pretraining_output(directory, learner.config.repr_steps, "inline pre-training",
-                            progress, sink) as (pretrain_sink, on_step):
-        learner.pretrain_inline(out=directory, sink=pretrain_sink, log_every=config.log_every,
-                                checkpoint_every=config.checkpoint_every, on_step=on_step)
 
 
 def _checkpoint(path: Path, learner: Learner, step: int, wall_time_s: float) -> None:

@@ -7,7 +7,8 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 
 from app.api.deps import SessionDep, SettingsDep
-from app.schemas import DatasetDetail, DatasetList, DatasetOut, RepresentationList, RepresentationOut
+from app.api.schemas import (DatasetDetail, DatasetList, DatasetOut, RepresentationList,
+                             RepresentationOut)
 from app.services import datasets
 
 router = APIRouter(prefix="/api", tags=["data"])

@@ -10,9 +10,9 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse
 
 from app.api.deps import JobListCacheDep, SchedulerDep, SessionDep, SettingsDep
-from app.job_kinds import ConfigError
-from app.schemas import (ArtifactList, ArtifactOut, JobCreate, JobCreated, JobList, JobOut,
-                         LogTail, TagsUpdate)
+from app.api.schemas import (ArtifactList, ArtifactOut, JobCreate, JobCreated, JobList,
+                             JobOut, LogTail, TagsUpdate)
+from app.jobs.kinds import ConfigError
 from app.services import artifacts, jobs
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
@@ -158,7 +158,7 @@ def download_artifact(job_id: int, name: str, session: SessionDep) -> FileRespon
         path = artifacts.resolve_artifact(job, name)
     except FileNotFoundError:
         raise HTTPException(404, f"job {job_id} has no artifact {name!r}") from None
-    media = {".mp4": "video/mp4", ".json": "application/json", ".html": "text/html",
-             ".jsonl": "application/x-ndjson", ".log": "text/plain"}.get(path.suffix)
-    return FileResponse(path, media_type=media or "application/octet-stream",
+    media = artifacts.media_type(path)
+    # Videos and exported pages open in the browser; everything else downloads.
+    return FileResponse(path, media_type=media,
                         filename=None if media in ("video/mp4", "text/html") else path.name)

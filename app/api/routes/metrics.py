@@ -8,9 +8,8 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response
 
 from app.api.deps import EngineDep, SessionDep
-from app.metric_store import MetricWriter, job_keys, read_series
-from app.schemas import IngestOut, MetricKeysOut, MetricPoints, MetricsOut, SeriesOut
-from app.services import jobs
+from app.api.schemas import IngestOut, MetricKeysOut, MetricPoints, MetricsOut, SeriesOut
+from app.services import jobs, metrics
 
 router = APIRouter(prefix="/api", tags=["metrics"])
 
@@ -19,11 +18,10 @@ MaxPoints = Annotated[int | None, Query(ge=4, le=1_000_000,
 Keys = Annotated[list[str] | None, Query(description="metric names; default all")]
 
 
-def _series(engine, job_ids: list[int], keys, max_points, wall: bool) -> Response:
+def _series_response(series: list[metrics.Series]) -> Response:
     # The arrays come straight from the store and match SeriesOut by construction, so the
     # answer is built without validating tens of thousands of floats one by one (the
     # response model still documents it); NaN becomes null in the JSON.
-    series = read_series(engine, job_ids, keys, max_points, with_wall_time=wall)
     body = MetricsOut.model_construct(series=[SeriesOut.model_construct(
         job_id=s.job_id, key=s.key, steps=s.steps.tolist(), values=s.values.tolist(),
         wall_time_s=None if s.wall_time_s is None else s.wall_time_s.tolist(),
@@ -36,10 +34,11 @@ def _series(engine, job_ids: list[int], keys, max_points, wall: bool) -> Respons
 def job_metrics(job_id: int, session: SessionDep, engine: EngineDep, keys: Keys = None,
                 max_points: MaxPoints = None, wall_time: bool = False) -> Response:
     try:
-        jobs.get_job(session, job_id)
+        series = metrics.job_series(session, engine, job_id, keys, max_points,
+                                    with_wall_time=wall_time)
     except jobs.NotFound as error:
         raise HTTPException(404, str(error)) from None
-    return _series(engine, [job_id], keys, max_points, wall_time)
+    return _series_response(series)
 
 
 @router.get("/metrics", response_model=MetricsOut)
@@ -47,13 +46,14 @@ def metrics_of_runs(engine: EngineDep, ids: Annotated[list[int], Query(min_lengt
                                                                        max_length=500)],
                     keys: Keys = None, max_points: MaxPoints = None,
                     wall_time: bool = False) -> Response:
-    return _series(engine, ids, keys, max_points, wall_time)
+    return _series_response(metrics.series(engine, ids, keys, max_points,
+                                           with_wall_time=wall_time))
 
 
 @router.get("/metrics/keys", response_model=MetricKeysOut)
 def metric_keys(engine: EngineDep,
                 ids: Annotated[list[int], Query(min_length=1, max_length=500)]) -> MetricKeysOut:
-    return MetricKeysOut(keys=job_keys(engine, ids))
+    return MetricKeysOut(keys=metrics.metric_keys(engine, ids))
 
 
 @router.post("/jobs/{job_id}/metrics", response_model=IngestOut,
@@ -63,8 +63,6 @@ def ingest_metrics(job_id: int, body: MetricPoints, session: SessionDep,
     """Append a batch of points of a job (steps increasing per key). Like the database
     sink, it assumes one writer per job: the job's own process, local or remote."""
     try:
-        jobs.get_job(session, job_id)
+        return IngestOut(written=metrics.ingest(session, engine, job_id, body.points))
     except jobs.NotFound as error:
         raise HTTPException(404, str(error)) from None
-    session.close()
-    return IngestOut(written=MetricWriter(engine, job_id).write(body.points))

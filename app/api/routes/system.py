@@ -3,20 +3,18 @@ the one-click demo and live updates by server-sent events."""
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterable
-from datetime import datetime
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.sse import EventSourceResponse
-from sqlalchemy import select, text
 
 from app import __version__
-from app.api.deps import SchedulerDep, SessionDep, SettingsDep, ViewerDep
-from app.job_kinds import job_kinds
-from app.models import Job
-from app.schemas import (AlgorithmList, AlgorithmOut, HealthOut, JobCreated, JobEvent,
-                         JobKindList, JobKindOut)
+from app.api.deps import JobListCacheDep, SchedulerDep, SessionDep, SettingsDep, ViewerDep
+from app.api.schemas import (AlgorithmList, AlgorithmOut, HealthOut, JobCreated, JobEvent,
+                             JobKindList, JobKindOut)
+from app.jobs.kinds import job_kinds
+from app.services import demo as demo_jobs
+from app.services import events as job_events
 from app.services import jobs
 
 router = APIRouter(prefix="/api", tags=["system"])
@@ -25,8 +23,7 @@ router = APIRouter(prefix="/api", tags=["system"])
 @router.get("/health", response_model=HealthOut)
 def health(session: SessionDep, settings: SettingsDep, viewer: ViewerDep,
            scheduler: SchedulerDep) -> HealthOut:
-    session.execute(text("SELECT 1"))
-    counts = jobs.counts(session)
+    counts = jobs.counts(session)  # also the check that the database answers
     return HealthOut(status="ok", version=__version__,
                      database=session.get_bind().dialect.name,
                      executor=scheduler.executor.name, workers=settings.workers,
@@ -67,50 +64,21 @@ def algorithm(name: str) -> AlgorithmOut:
         raise HTTPException(404, str(error)) from None
 
 
-DEMO_STEPS = 3000
-
-
 @router.post("/demo", response_model=JobCreated, status_code=201)
-def demo(request: Request, session: SessionDep, settings: SettingsDep,
-         scheduler: SchedulerDep) -> JobCreated:
+def demo(session: SessionDep, settings: SettingsDep, scheduler: SchedulerDep,
+         cache: JobListCacheDep) -> JobCreated:
     """Behaviour cloning on one Hopper demonstration, then a rendered rollout of it."""
-    train = jobs.create_job(
-        session, settings=settings, kind="imitate", tags=["demo"], name="demo: bc hopper",
-        config={"algo": "bc", "task": "hopper", "expert_episodes": 1, "steps": DEMO_STEPS,
-                "seed": 0, "eval_every": 1000, "eval_episodes": 5, "log_every": 50,
-                "checkpoint_every": 1000})
-    jobs.create_job(session, settings=settings, kind="evaluate", tags=["demo"],
-                    name="demo: rollout video", after_id=train.id, parent_id=train.id,
-                    config={"task": "hopper", "policy": train.run_dir, "episodes": 5})
+    train = demo_jobs.submit_demo(session, settings=settings)
     session.commit()
-    request.app.state.job_list_cache.invalidate()
+    cache.invalidate()
     scheduler.wake()
     return JobCreated(id=train.id)
 
 
 @router.get("/events", response_class=EventSourceResponse)
 async def events(request: Request, interval_s: float = 0.5) -> AsyncIterable[JobEvent]:
-    """A ``JobEvent`` whenever a job changes (state, progress); the first batch is every
-    job changed in the last minute."""
-    sessions = request.app.state.sessions
-    since: datetime | None = None
-    interval_s = min(max(interval_s, 0.1), 10.0)
-    while not await request.is_disconnected():
-        changed, since = await asyncio.to_thread(_changed_since, sessions, since)
-        for event in changed:
-            yield event
-        await asyncio.sleep(interval_s)
-
-
-def _changed_since(sessions, since: datetime | None) -> tuple[list[JobEvent], datetime | None]:
-    with sessions() as session:
-        query = select(Job.id, Job.status, Job.progress_step, Job.total_steps, Job.updated_at)
-        if since is not None:
-            query = query.where(Job.updated_at > since)
-        else:
-            query = query.order_by(Job.updated_at.desc()).limit(200)
-        rows = session.execute(query).all()
-    events = [JobEvent(id=r.id, status=r.status, progress_step=r.progress_step,
-                       total_steps=r.total_steps, updated_at=r.updated_at) for r in rows]
-    newest = max((r.updated_at for r in rows), default=since)
-    return events, newest
+    """A ``JobEvent`` whenever a job changes (state, progress); the first batch is the
+    jobs changed most recently."""
+    async for change in job_events.job_changes(request.app.state.sessions,
+                                               request.is_disconnected, interval_s):
+        yield JobEvent.model_validate(change, from_attributes=True)

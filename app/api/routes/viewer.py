@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 
 from app.api.deps import SessionDep, ViewerDep
-from app.schemas import ViewerLoad, ViewerOut
+from app.api.schemas import ViewerLoad, ViewerOut
 from app.services import jobs
 
 router = APIRouter(prefix="/api/viewer", tags=["viewer"])

@@ -26,9 +26,8 @@ EPISODE_STEPS = 1000
 """20 s at 50 Hz."""
 DATA_EPISODES = {"expert": 17, "medium": 180, "random": 20}
 """Default dataset sizes per task: 17 expert episodes of 20 s make 340 s per task, 1020 s
-over the three tasks (the paper's 1000 s). The non-expert data is ten times as much: about
-8 % of its episodes end early in a fall (13 of 170 on go2-walk, 3265 s), so 180 of them
-make about 3450 s."""
+over the three tasks (the paper's 1000 s). The non-expert data is about ten times as much:
+180 episodes rather than 170, since some of them end early in a fall."""
 QUALITY_OPTIONS = {"medium": {"random_commands": True}}
 """Environment options each data quality is collected with: the non-expert data follows
 random commands, as data gathered while an RL agent learns to track them would."""

@@ -28,9 +28,9 @@ observation noise is drawn from the environment's generator, so ``reset(seed=...
 model (a 15 ms first-order torque lag).
 
 The sizes are chosen so that the gap is real but the stock controller survives it: with a
-10 ms latency, or a 20 ms motor lag on top of the 5 ms latency, it falls while walking
-(2 of 25 walks of 20 s for the latter), and the "real" robot would no longer be a
-place where its demonstrations can be recorded.
+10 ms latency, or a 20 ms motor lag on top of the 5 ms latency, it falls while walking,
+and the "real" robot would no longer be a place where its demonstrations can be
+recorded.
 """
 
 from __future__ import annotations

@@ -280,8 +280,9 @@ class Go2Env(gym.Env):
 
     # ------------------------------------------------------------------ playback
     def rollout_frame(self, info: dict[str, Any]) -> dict[str, Any]:
-        """Per-frame extras of a recorded rollout (:mod:`reprdice.rollouts`): seconds since
-        reset, the feet's contacts (bool, FOOT_GEOMS order) and normal forces (N)."""
+        """Per-frame extras of a recorded rollout (:mod:`reprdice.evaluation.recording`):
+        seconds since reset, the feet's contacts (bool, FOOT_GEOMS order) and normal forces
+        (N)."""
         return {"time": info["time"], "foot_contact": info["foot_contact"],
                 "foot_force": info["foot_force"]}
 

@@ -27,12 +27,13 @@ which a gait visibly changes:
 - ``front_force_spread_pct``: std over the steps with contact of the front-foot share, %.
 
 A simulated controller repeats itself from episode to episode far more closely than it
-holds its gait within one: the stock trot's height varies by 0.006 cm between episodes and
-0.13 cm within one (go2-walk 0.06 against 0.76 cm). The paper's Table 2 gives the stock
+holds its gait within one, so its between-episode std is a small fraction of these
+spreads. The paper's Table 2 gives the stock
 controller +-2.2 cm, 3.3 % and 12.2 %, the size of these spreads, not of the
 between-episode std; it does not say which it is.
 
-:func:`reprdice.evaluate.summarize_episodes` turns them into mean and std over episodes.
+:func:`reprdice.evaluation.protocol.summarize_episodes` turns them into mean and std over
+episodes.
 """
 
 from __future__ import annotations
@@ -122,7 +123,7 @@ def episode_metrics(infos: Sequence[dict[str, Any]], terminated: bool) -> dict[s
 
 
 def record_metrics(record: Any) -> dict[str, float]:
-    """Metrics of a :class:`~reprdice.rollout.EpisodeRecord` kept with its infos."""
+    """Metrics of a :class:`~reprdice.evaluation.episodes.EpisodeRecord` kept with its infos."""
     if not record.infos:
         raise ValueError("Go2 metrics need the episode's step infos (keep_infos=True)")
     return episode_metrics(record.infos, record.terminated)

@@ -1,7 +1,7 @@
 """The trot-in-place controller: ``go2-trot``'s stock controller, a model-based gait.
 
 The ONNX policy (:mod:`reprdice.envs.go2.stock`) walks and turns, but at a zero command it
-stands still (0.04 % foot air time). ``go2-trot`` asks for a trot in place, so its expert is
+stands still. ``go2-trot`` asks for a trot in place, so its expert is
 this controller, written here from the Go2's leg geometry.
 
 **Gait.** Diagonal pairs A = (FR, RL) and B = (FL, RR) swing in turn, ``ticks_per_cycle``
@@ -32,19 +32,9 @@ fight the velocity term, which is what holds the trunk still or moves it.
 of the observation, and batched rollouts share one controller among many environments, so
 the controller is stateless: it reads the tick to send from ``go2-trot``'s gait clock
 (:data:`reprdice.envs.go2.env.CLOCK`, ``sin, cos`` of the tick's angle, tick 0 at reset),
-and its ``ticks_per_cycle`` is the clock's (:data:`TICKS_PER_CYCLE`). An earlier version
-kept the phase in the previous action (a swinging pair's mean lift and a 1.5 cm spread
-along its diagonal, matched against a table of the gait), with no clock in the
-observation. The stock controller decodes that exactly, but an imitator's actions do not
-carry the phase to that precision: where the gait sends ticks 0, 1, 2, ..., a ReprValueDICE
-policy's first actions decoded as ticks 21, 13, 14, 14, 15, 16, 16, 17, 17, 17, 15, and
-every DICE seed fell within about a second while BC, averaging over phases, stood still.
-The swing keeps the in-air loop that spread drew, so the gait is the same as before.
-
-Measured (20 episodes of 20 s from seeds 0-19, after the 1 s warm-up; sim / "real"): no
-falls; foot air time 37.4 / 34.3 %; air-time correlation of diagonal partners 0.98 / 0.92;
-RMS velocity error 0.024 / 0.028 m/s; heading drift 2.6 / 1.6 degrees; base height
-29.0 / 27.8 cm.
+and its ``ticks_per_cycle`` is the clock's (:data:`TICKS_PER_CYCLE`). A phase kept in the
+previous action instead would have to be reproduced by an imitator's actions to a precision
+they do not reach.
 
 Deterministic (no randomness: the same observations give the same actions) and stateless
 (one instance serves any batch of environments). The controller is built on the nominal

@@ -1,0 +1,279 @@
+"""Representation pre-training: the loss against hand-computed values, positivity of the
+features, that a short pre-training learns a linear-Gaussian system's dynamics, and the
+artifact round trip."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from algo_support import linear_system_episodes, tiny_data
+from reprdice.algos.base import ImitationData
+from reprdice.algos.representation import RepresentationConfig, make_learner, representation_loss
+from reprdice.algos.representation_artifact import META_FILE, WEIGHTS_FILE, Representation
+from reprdice.evaluation.ranking import (LOCAL_ACTION_NOISE, RANDOM_ACTIONS,
+                                         action_ranking_accuracy, ranking_actions)
+from reprdice.nets import DynamicsRepresentation, PositiveFeatures
+from reprdice.training.pretraining import CHECKPOINT_FILE, interrupted_step, pretrain
+from reprdice.training.sinks import JsonlSink, MemorySink
+
+
+def test_loss_with_separate_negatives_matches_hand_computation():
+    phi = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    mu_next = torch.tensor([[2.0, 0.0], [0.0, 1.0]])
+    mu_negative = torch.tensor([[1.0, 1.0], [3.0, 1.0]])
+    # positives 2, 1; Gram [[1, 3], [1, 1]]; row means 2, 1.
+    expected = -2 * 1.5 + (1 + 9 + 1 + 1) / 4 + 0.5 * (math.log(2) ** 2 + 0.0) / 2
+    loss, metrics = representation_loss(phi, mu_next, mu_negative, log_reg=0.5)
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+    assert metrics["repr/positive"].item() == pytest.approx(1.5)
+
+
+def test_loss_with_in_batch_negatives_leaves_out_the_positive_pairs():
+    phi = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    mu_next = torch.tensor([[1.0, 2.0], [3.0, 1.0], [1.0, 1.0]])
+    # Gram rows [1, 3, 1], [2, 1, 1], [3, 4, 2]; diagonal 1, 1, 2.
+    log_term = (math.log(2.0) ** 2 + math.log(1.5) ** 2 + math.log(3.5) ** 2) / 3
+    expected = -2 * 4 / 3 + (9 + 1 + 4 + 1 + 9 + 16) / 6 + 2.0 * log_term
+    loss, _ = representation_loss(phi, mu_next, None, log_reg=2.0)
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+
+
+def test_log_term_is_floored_not_infinite_when_features_vanish():
+    zeros = torch.zeros(3, 4)
+    loss, metrics = representation_loss(zeros, zeros, zeros, log_reg=1.0, log_floor=1e-6)
+    assert loss.item() == pytest.approx(math.log(1e-6) ** 2)
+    assert math.isfinite(metrics["repr/log_term"].item())
+
+
+def test_features_are_non_negative_under_adversarial_weights():
+    torch.manual_seed(0)
+    heads = PositiveFeatures(5, (16,), 8)
+    with torch.no_grad():
+        for p in heads.parameters():
+            p.mul_(1e3).sub_(1e3)  # huge, mostly negative pre-activations
+    features = heads(torch.randn(64, 5) * 100)
+    assert torch.all(features >= 0) and torch.all(torch.isfinite(features))
+
+
+def test_short_pretraining_ranks_true_next_states_of_a_linear_gaussian_system():
+    dataset = linear_system_episodes(4, 200, seed=0, obs_dim=2, act_dim=1, noise=0.1,
+                                     terminate_first=False, expert=False)
+    data = ImitationData("linear", dataset)
+    config = RepresentationConfig(feature_dim=32, hidden=(64, 64), lr=2e-3, batch_size=128,
+                                  steps=600, holdout_fraction=0.1)
+    sink = MemorySink()
+    untrained = make_learner(data, config, seed=0, device="cpu").diagnostics()
+    representation = pretrain(data, config, seed=0, sink=sink, log_every=100, eval_every=300)
+    accuracy = representation.diagnostics["repr/ranking_accuracy"]
+    assert accuracy > 0.85 > untrained["repr/ranking_accuracy"].item() + 0.1
+    evaluations = [r for r in sink.records if "repr/ranking_accuracy" in r]
+    assert [r["step"] for r in evaluations] == [300, 600]
+    losses = [r["repr/loss"] for r in sink.records if "repr/loss" in r]
+    assert losses[-1] < losses[0]
+    # The actions there are drawn independently of the state, so s' depends on them, and
+    # phi learns to tell the taken action from random ones.
+    assert representation.diagnostics["repr/action_ranking_accuracy"] > 0.75
+    assert untrained["repr/action_ranking_accuracy"].item() < 0.65
+    # Nearby actions (noise of 5 % of the box) are harder to tell apart than random ones,
+    # through the transition noise and in 600 updates, but still above chance (0.57 here).
+    local = representation.diagnostics["repr/local_action_ranking_accuracy"]
+    assert 0.53 < local < representation.diagnostics["repr/action_ranking_accuracy"]
+
+
+def test_action_ranking_accuracy_is_one_half_when_phi_ignores_the_action():
+    torch.manual_seed(0)
+    nets = DynamicsRepresentation(3, 2, 8, (16,))
+    observations, next_observations = torch.randn(50, 3), torch.randn(50, 3)
+    actions, random_actions = torch.rand(50, 2) * 2 - 1, torch.rand(6, 2) * 2 - 1
+    with torch.no_grad():
+        nets.phi_net.body[0].weight[:, 3:] = 0.0  # phi's first layer drops the action inputs
+    accuracy = action_ranking_accuracy(nets, observations, actions, next_observations,
+                                       random_actions)
+    assert accuracy.item() == 0.5  # every comparison a tie
+    # Each row against actions of its own, (R, N, act_dim): ties again.
+    assert action_ranking_accuracy(nets, observations, actions, next_observations,
+                                   torch.rand(4, 50, 2)).item() == 0.5
+    # With the action put back, each row's own action ranked against itself ties as well,
+    # and against the actions of ranking_actions the two accuracies are read.
+    nets = DynamicsRepresentation(3, 2, 8, (16,))
+    assert action_ranking_accuracy(nets, observations, actions, next_observations,
+                                   actions[None]).item() == 0.5
+    uniform, local = ranking_actions(actions.numpy(), np.random.default_rng(0))
+    assert uniform.shape == (RANDOM_ACTIONS, 2) and local.shape == (RANDOM_ACTIONS, 50, 2)
+    low, high = actions.numpy().min(0), actions.numpy().max(0)
+    assert np.all((local >= low) & (local <= high)) and np.all((uniform >= low) & (uniform <= high))
+    # The local draws sit near their rows: noise std LOCAL_ACTION_NOISE of the box's width.
+    spread = (local - actions.numpy()).std((0, 1)) / (high - low)
+    assert np.all(np.abs(spread - LOCAL_ACTION_NOISE) < 0.3 * LOCAL_ACTION_NOISE)
+
+
+def test_zero_steps_writes_the_untrained_representation_with_its_diagnostics(tmp_path):
+    # The control of the "does pre-training matter" ablation: phi, mu at their
+    # initialisation, saved like any artifact, whose diagnostics say it ranks at chance.
+    dataset = linear_system_episodes(4, 200, seed=0, obs_dim=2, act_dim=1, noise=0.1,
+                                     terminate_first=False, expert=False)
+    data = ImitationData("linear", dataset)
+    config = RepresentationConfig(feature_dim=32, hidden=(64, 64), batch_size=128, steps=0,
+                                  holdout_fraction=0.1)
+    sink = MemorySink()
+    pretrain(data, config, seed=0, sink=sink, out=tmp_path)
+    untrained = make_learner(data, config, seed=0, device="cpu")
+    loaded = Representation.load(tmp_path)
+    assert loaded.diagnostics == pytest.approx(
+        {k: float(v) for k, v in untrained.diagnostics().items()})
+    assert abs(loaded.diagnostics["repr/ranking_accuracy"] - 0.5) < 0.15
+    assert [r["step"] for r in sink.records] == [0]
+    assert loaded.provenance["steps"] == 0
+    for name, value in untrained.nets.state_dict().items():
+        torch.testing.assert_close(loaded.nets.state_dict()[name], value)
+    with pytest.raises(ValueError, match="steps must be at least 0"):
+        RepresentationConfig(steps=-1)
+
+
+def test_bfloat16_pretraining_also_learns_the_linear_gaussian_dynamics():
+    dataset = linear_system_episodes(4, 200, seed=0, obs_dim=2, act_dim=1, noise=0.1,
+                                     terminate_first=False, expert=False)
+    config = RepresentationConfig(feature_dim=32, hidden=(64, 64), lr=2e-3, batch_size=128,
+                                  steps=600, holdout_fraction=0.1, precision="bfloat16")
+    representation = pretrain(ImitationData("linear", dataset), config, seed=0)
+    assert representation.diagnostics["repr/ranking_accuracy"] > 0.85
+
+
+def test_expert_negatives_use_a_separate_batch_once_auxiliary_data_is_there():
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16)
+    assert make_learner(tiny_data(auxiliary=False), config, 0, "cpu").reuse_next_states
+    with pytest.warns(UserWarning, match="negatives='all'"):
+        with_aux = make_learner(tiny_data(), config, 0, "cpu")
+    assert not with_aux.reuse_next_states
+    _, negatives = with_aux.next_batch()
+    assert negatives.shape == (16, 12)  # 11 features plus the absorbing indicator
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # all-state negatives are the safe choice: no warning
+        assert make_learner(tiny_data(), RepresentationConfig(feature_dim=8, negatives="all"),
+                            0, "cpu").reuse_next_states
+        make_learner(tiny_data(auxiliary=False), config, 0, "cpu")
+    with pytest.raises(ValueError, match="negatives"):
+        RepresentationConfig(negatives="random")
+
+
+def test_artifact_round_trip_keeps_features_normaliser_and_provenance(tmp_path):
+    data = tiny_data()
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=5)
+    representation = pretrain(data, config, seed=7, out=tmp_path / "rep")
+    loaded = Representation.load(tmp_path / "rep")
+    states = torch.randn(4, 12)
+    actions = torch.rand(4, 3) * 2 - 1
+    torch.testing.assert_close(loaded.nets.phi(states, actions),
+                               representation.nets.phi(states, actions))
+    torch.testing.assert_close(loaded.nets.mu(states), representation.nets.mu(states))
+    np.testing.assert_array_equal(loaded.normalizer.mean, representation.normalizer.mean)
+    assert loaded.config == config and loaded.feature_dim == 8
+    assert loaded.provenance["seed"] == 7 and loaded.provenance["steps"] == 5
+    assert loaded.provenance["expert_transitions"] == data.expert.num_transitions
+    assert not any(p.requires_grad for p in loaded.nets.parameters())
+
+
+def test_artifact_with_mismatched_weights_or_missing_files_is_refused(tmp_path):
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2)
+    pretrain(tiny_data(), config, out=tmp_path / "rep")
+    with pytest.raises(FileNotFoundError):
+        Representation.load(tmp_path / "nothing")
+    other = DynamicsRepresentation(12, 3, 8, (16,))
+    torch.save(other.state_dict(), tmp_path / "rep" / WEIGHTS_FILE)
+    with pytest.raises(ValueError, match="does not match"):
+        Representation.load(tmp_path / "rep")
+    meta = json.loads((tmp_path / "rep" / META_FILE).read_text())
+    assert meta["format"] == "reprdice-representation-v1" and meta["absorbing"] is True
+
+
+def test_pretraining_flushes_subnormal_floats_which_cpus_compute_in_microcode():
+    # Left on, subnormals from near-zero softplus features slowed k=1024 pre-training 25x.
+    subnormal = 1e-40
+    torch.set_flush_denormal(False)
+    assert torch.tensor([subnormal]).mul(1.0).item() != 0.0
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2)
+    pretrain(tiny_data(), config, seed=0)
+    assert torch.tensor([subnormal]).mul(1.0).item() == 0.0
+
+
+def test_loading_a_diverged_representation_warns(tmp_path):
+    # The artifact is kept (it loads), but a held-out loss of -1e11, as expert negatives gave
+    # on HalfCheetah + medium data, is reported; a healthy one loads silently.
+    config = RepresentationConfig(feature_dim=8, hidden=(16,), batch_size=16, steps=2,
+                                  negatives="all")
+    representation = pretrain(tiny_data(), config, out=tmp_path / "rep")
+    assert abs(representation.diagnostics["repr/heldout_loss"]) < 1e3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Representation.load(tmp_path / "rep")
+    representation.diagnostics["repr/heldout_loss"] = -1.0e11
+    representation.save(tmp_path / "diverged")
+    with pytest.warns(UserWarning, match="diverged"):
+        loaded = Representation.load(tmp_path / "diverged")
+    assert loaded.feature_dim == 8
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def test_interrupted_pretraining_resumes_to_the_same_artifact_and_metrics(tmp_path):
+    data = tiny_data()
+    config = RepresentationConfig(feature_dim=16, hidden=(32, 32), batch_size=32, steps=60,
+                                  holdout_fraction=0.1, negatives="all")
+
+    def run(out, resume_step=None, stop_at=None):
+        def on_step(step):
+            if step == stop_at:
+                raise _Interrupted
+        sink = JsonlSink(out / "metrics.jsonl", resume_step=resume_step)
+        try:
+            return pretrain(data, config, seed=4, sink=sink, out=out, log_every=10,
+                            eval_every=30, checkpoint_every=20, on_step=on_step)
+        finally:
+            sink.close()
+
+    whole = run(tmp_path / "whole")
+    assert not (tmp_path / "whole" / CHECKPOINT_FILE).exists()
+    cut = tmp_path / "cut"
+    with pytest.raises(_Interrupted):
+        run(cut, stop_at=50)  # after the checkpoint at 40 and the records of 50
+    assert interrupted_step(cut) == 40 and not (cut / META_FILE).exists()
+    assert interrupted_step(tmp_path / "whole") is None
+
+    resumed = run(cut, resume_step=interrupted_step(cut))
+    assert not (cut / CHECKPOINT_FILE).exists()
+    for name, tensor in whole.nets.state_dict().items():
+        assert torch.equal(tensor, resumed.nets.state_dict()[name]), name
+    assert resumed.diagnostics == whole.diagnostics
+
+    def records(out):
+        return [{k: v for k, v in json.loads(line).items() if k != "wall_time_s"}
+                for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert records(cut) == records(tmp_path / "whole")
+    assert [r["step"] for r in records(cut) if "repr/loss" in r] == [10, 20, 30, 40, 50, 60]
+    assert Representation.load(cut).provenance["wall_time_s"] > 0
+
+
+def test_a_checkpoint_of_another_pretraining_is_refused(tmp_path):
+    data = tiny_data()
+    config = RepresentationConfig(feature_dim=16, hidden=(32, 32), batch_size=32, steps=40,
+                                  negatives="all")
+
+    def stop(step):
+        if step == 25:
+            raise _Interrupted
+    with pytest.raises(_Interrupted):
+        pretrain(data, config, seed=0, out=tmp_path, log_every=10, checkpoint_every=20,
+                 on_step=stop)
+    with pytest.raises(ValueError, match="interrupted pre-training of other data or settings"):
+        pretrain(data, config, seed=1, out=tmp_path, log_every=10, checkpoint_every=20)
+    assert interrupted_step(tmp_path) == 20  # the refused call left the checkpoint alone
+    with pytest.raises(ValueError, match="multiple of log_every"):
+        pretrain(data, config, out=tmp_path / "other", log_every=10, checkpoint_every=15)
