@@ -27,9 +27,22 @@ def add_serve_parser(commands: Any) -> None:
                        help="SQLAlchemy database URL (default sqlite:///RUNS_DIR/reprdice.db)")
     serve.add_argument("--runs-dir", type=Path, default=None,
                        help="where datasets, jobs and the database live (default ./runs)")
+    serve.add_argument("--data-root", action="append", type=Path, default=None,
+                       dest="data_roots", metavar="DIR",
+                       help="a directory job configs may read datasets, representations and "
+                            "policies from, besides the runs dir (repeatable)")
     serve.add_argument("--workers", type=int, default=None, help="jobs running at once (default 1)")
     serve.add_argument("--viewer-port", type=int, default=None,
                        help="port of the viser inspector (default 8081)")
+    serve.add_argument("--token-file", type=Path, default=None, metavar="FILE",
+                       help="users' tokens, one NAME:TOKEN (or NAME:TOKEN:read) a line; "
+                            "default: REPRDICE_TOKENS, else a token made at start-up")
+    serve.add_argument("--no-auth", action="store_const", const=False, default=None,
+                       dest="auth", help="serve without tokens (refused beyond loopback)")
+    serve.add_argument("--allowed-host", action="append", default=None, dest="allowed_hosts",
+                       metavar="NAME", help="a Host name to answer to besides the bound "
+                                            "address and localhost, e.g. the machine's DNS "
+                                            "name or a proxy's (repeatable)")
     serve.add_argument("--executor", choices=("local", "ray"), default=None,
                        help="run jobs as local processes (default) or on a Ray cluster "
                             "(needs the 'cluster' extra)")
@@ -53,7 +66,9 @@ def run_serve(args: argparse.Namespace) -> None:
     given = {"host": args.host, "port": args.port, "database_url": args.database_url,
              "runs_dir": args.runs_dir, "workers": args.workers,
              "viewer_port": args.viewer_port, "executor": args.executor,
-             "ray_address": args.ray_address}
+             "ray_address": args.ray_address, "data_roots": args.data_roots,
+             "token_file": args.token_file, "auth": args.auth,
+             "allowed_hosts": args.allowed_hosts}
     try:
         settings = Settings(**{k: v for k, v in given.items() if v is not None})
     except ValidationError as error:
@@ -64,10 +79,25 @@ def run_serve(args: argparse.Namespace) -> None:
         raise ValueError(str(error)) from None
     # The library's own default paths (shipped datasets) follow the server's runs dir.
     os.environ["REPRDICE_RUNS_DIR"] = str(settings.runs_dir.resolve())
-    print(f"reprdice dashboard on http://{settings.host}:{settings.port}/ "
-          f"(runs in {settings.runs_dir}, jobs on {executor.name})", flush=True)
-    uvicorn.run(create_app(settings, executor), host=settings.host, port=settings.port,
-                log_level="warning", access_log=False)
+    app = create_app(settings, executor)  # a ValueError for a bad token file: one line
+    print(start_up_line(settings, app.state.tokens, executor.name), flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning",
+                access_log=False)
+
+
+def start_up_line(settings: Any, tokens: Any, executor_name: str) -> str:
+    """Where the dashboard is and how to get in: with a token made for this run, the
+    address carries it (opening it logs the browser in), as Jupyter's does."""
+    host = f"[{settings.host}]" if ":" in settings.host else settings.host
+    address = f"http://{host}:{settings.port}/"
+    if tokens.generated:
+        how = f"open {address}?token={tokens.generated}"
+    elif tokens.enabled:
+        how = f"open {address} and log in with your token"
+    else:
+        how = f"open {address} (no tokens: --no-auth)"
+    return (f"reprdice dashboard: {how} (runs in {settings.runs_dir}, jobs on "
+            f"{executor_name})")
 
 
 def settings_error(error: Any) -> str:

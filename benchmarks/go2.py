@@ -14,7 +14,10 @@ On the "real robot" dynamics, for each task (trot, walk, turn) and seed:
 - **ValueDICE** (``valuedice``) and **BC** (``bc``): the "real" expert data only.
 
 Both DICE learners run with this benchmark's ``DICE_SETTING`` (three dual steps, the
-telescoped initial term, a Q slope of 0.1) unless ``--reference-dice`` is given.
+telescoped initial term, a Q slope of 0.1) unless ``--reference-dice`` is given; the
+representation ReprValueDICE pre-trains inline has this benchmark's
+``REPRESENTATION_SETTING`` (negatives from all states, 20k updates), changed field by field
+with ``--set-representation FIELD=VALUE``.
 
 Algorithms are taken from ``reprdice.algos.ALGORITHMS`` by name; one not registered is
 skipped with a message. Data: 17 expert episodes of 20 s per task on "real" (1020 s over the
@@ -35,11 +38,17 @@ metrics, run times, the command line), ``table.md`` (the printed table) and one 
 chart per metric in ``plots/``, plus a playback rollout of each method (``rollouts/``).
 
 Calls into one ``--out`` accumulate. A finished run in ``runs/`` is reused; one made with
-other settings (updates, data, ``--reprdice-set``, ``--valuedice-set``) stops the call
-before anything runs. The episodes of earlier calls are merged seed by seed with this
-call's, which re-evaluates only the methods, tasks and seeds it is given, so ``--seeds 3 4``
-adds two seeds to a table of seeds 0-2. Results of another setting (``--steps``, ``--episodes``, data sizes) are
-refused: use another ``--out``.
+other settings (updates, data, ``--reprdice-set``, ``--valuedice-set``,
+``--set-representation``) stops the call before anything runs. The episodes of earlier
+calls are merged seed by seed with this call's, which re-evaluates only the methods, tasks
+and seeds it is given, so ``--seeds 3 4`` adds two seeds to a table of seeds 0-2. Results of
+another setting (``--steps``, ``--episodes``, data sizes, the overrides) are refused: use
+another ``--out``.
+
+``--steps``, ``--episodes``, ``--expert-episodes``, ``--aux-episodes`` and
+``--max-episode-steps`` set options of ``reprdice train``, ``eval`` and ``collect`` with this
+benchmark's defaults; their values are checked against the library's declarations
+(``DECLARED_FLAGS``) before anything runs.
 """
 
 from __future__ import annotations
@@ -56,10 +65,13 @@ from typing import Any
 
 import numpy as np
 
+from reprdice.config import (OptionError, check_value, from_dict, parse_assignments, spec_of,
+                             to_dict)
 from reprdice.envs.go2 import COMMANDS, DATA_EPISODES
 from reprdice.envs.go2.metrics import METRICS, SPREADS
 from reprdice.evaluation.protocol import summarize_episodes
 from reprdice.paths import runs_dir
+from reprdice.training import CollectOptions, EvaluateOptions, ImitateOptions
 
 METHODS = {"stock": "Stock (target)", "reprdice": "ReprValueDICE", "valuedice": "ValueDICE",
            "bc": "BC"}
@@ -80,9 +92,25 @@ top of their own defaults, which are the ValueDICE reference's. ``--reprdice-set
 Three dual steps per update, the telescoped initial term and a Q slope of 0.1 give the start
 of each episode its share of the actor's step (``lab/critic_probe.py`` shows that share).
 What they measured against the reference's defaults is on docs/results/go2.md."""
+REPRESENTATION_SETTING = {"negatives": "all", "steps": 20_000}
+"""Representation config fields (``reprdice algos representation``) this benchmark sets,
+on top of their defaults, for the representation ReprValueDICE pre-trains inline when no
+``--representation`` is given; ``--set-representation`` overrides them field by field.
+
+Negatives from all states, not the paper's expert states: with expert negatives phi^T mu
+has no bound at the simulator's next states off the expert states' support."""
 EVAL_SEED_STRIDE = 1000
 """Evaluation seeds of different training seeds lie this far apart, so no initial state is
 shared between them."""
+
+
+DECLARED_FLAGS = {"--steps": (ImitateOptions, "steps"),
+                  "--episodes": (EvaluateOptions, "episodes"),
+                  "--expert-episodes": (CollectOptions, "episodes"),
+                  "--aux-episodes": (CollectOptions, "episodes"),
+                  "--max-episode-steps": (ImitateOptions, "max_episode_steps")}
+"""This benchmark's flags that set a library option (``reprdice train``'s, ``eval``'s,
+``collect``'s), with their own defaults: their values are checked against its declaration."""
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -107,10 +135,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "{task} and {seed} in it stand for each run's task and seed, "
                              "e.g. runs/benchmarks/X-seed{seed}/runs/reprdice-{task}-seed{seed}"
                              "/representation (default: pre-train inline on the 'sim' data)")
-    parser.add_argument("--repr-negatives", choices=("all", "expert"), default="all",
-                        help="negatives of ReprValueDICE's inline pre-training (default all: "
-                             "with expert negatives phi^T mu has no bound at simulator next "
-                             "states off the expert states' support)")
+    parser.add_argument("--set-representation", action="append", default=[],
+                        metavar="FIELD=VALUE",
+                        help="override a field of the representation ReprValueDICE "
+                             "pre-trains inline (repeatable; the fields: reprdice algos "
+                             "representation), e.g. negatives=expert; this benchmark sets "
+                             + ", ".join(f"{k}={v}" for k, v in REPRESENTATION_SETTING.items()))
     parser.add_argument("--reprdice-set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a ReprValueDICE config field (repeatable), e.g. "
                              "normalizer=representation")
@@ -134,20 +164,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "episodes of 2 s, 200 updates, 2 evaluation episodes")
     args = parser.parse_args(argv)
     from reprdice.algos import make_config
-    from reprdice.cli import parse_sets
 
+    for flag, (cls, name) in DECLARED_FLAGS.items():
+        value = getattr(args, flag.removeprefix("--").replace("-", "_"))
+        try:  # the library's bounds, before the stock controller's episodes
+            check_value(spec_of(cls, name), value)
+        except OptionError as error:
+            parser.error(f"{flag}: {error.message}")
     dice_setting = {} if args.reference_dice else DICE_SETTING
     try:  # checked here, not after the stock controller's episodes
-        args.reprdice_overrides = {"repr_negatives": args.repr_negatives, **dice_setting,
-                                   **parse_sets(args.reprdice_set)}
+        args.reprdice_overrides = {**dice_setting, **parse_assignments(args.reprdice_set)}
         make_config("reprdice", args.reprdice_overrides)
     except ValueError as error:
         parser.error(f"--reprdice-set: {error}")
     try:
-        args.valuedice_overrides = {**dice_setting, **parse_sets(args.valuedice_set)}
+        args.valuedice_overrides = {**dice_setting, **parse_assignments(args.valuedice_set)}
         make_config("valuedice", args.valuedice_overrides)
     except ValueError as error:
         parser.error(f"--valuedice-set: {error}")
+    if args.set_representation and args.representation is not None:
+        parser.error("--set-representation: applies to ReprValueDICE's inline pre-training, "
+                     "not to a --representation given")
+    try:
+        args.representation_overrides = ({} if args.representation is not None else
+                                         representation_overrides(args.set_representation))
+    except ValueError as error:
+        parser.error(f"--set-representation: {error}")
     if args.quick:
         args.tasks, args.seeds, args.steps, args.episodes = ["go2-walk"], [0], 200, 2
         args.expert_episodes, args.aux_episodes, args.max_episode_steps = 2, 4, 100
@@ -157,6 +199,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if problem:
             parser.error(f"--representation: {problem}")
     return args
+
+
+def representation_overrides(assignments: list[str]) -> dict[str, Any]:
+    """REPRESENTATION_SETTING with the ``FIELD=VALUE`` assignments over it, as the typed
+    values they stand for; a ValueError naming the field the representation's config
+    refuses."""
+    from reprdice.algos.representation import RepresentationConfig
+
+    given = {**REPRESENTATION_SETTING, **parse_assignments(assignments)}
+    config = to_dict(from_dict(RepresentationConfig, given))
+    return {name: config[name] for name in given}
 
 
 def representation_path(args: argparse.Namespace, task: str, seed: int) -> str | None:
@@ -224,30 +277,41 @@ def evaluate_policy(policy: Any, task: str, seed: int, args: argparse.Namespace
     return result.episode_metrics or []
 
 
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """A ``reprdice train`` run: its options and its run directory."""
+
+    options: ImitateOptions
+    out: Path
+
+
 def run_config(method: str, task: str, seed: int, data: tuple[Path, Path],
-               args: argparse.Namespace) -> Any:
-    """The ``reprdice train`` run of ``method`` on ``task`` at ``seed`` (a ``RunConfig``)."""
+               args: argparse.Namespace) -> Run:
+    """The ``reprdice train`` run of ``method`` on ``task`` at ``seed``."""
     from reprdice.data import load_dataset
-    from reprdice.training import RunConfig
 
     expert, auxiliary = data
     uses_auxiliary = method == "reprdice"
-    return RunConfig(
-        algo=method, task=task, out=str(args.out / "runs" / f"{method}-{task}-seed{seed}"),
+    representation = representation_path(args, task, seed) if uses_auxiliary else None
+    return Run(out=args.out / "runs" / f"{method}-{task}-seed{seed}", options=ImitateOptions(
+        algo=method, task=task,
         expert_episodes=load_dataset(expert).num_episodes, steps=args.steps, seed=seed,
         expert_dataset=str(expert),
         aux_datasets=(str(auxiliary),) if uses_auxiliary else (),
-        representation=representation_path(args, task, seed) if uses_auxiliary else None,
+        representation=representation,
         # The benchmark evaluates on its own episodes; the run's own final check is short.
         eval_every=0, eval_episodes=1, log_every=min(1000, args.steps),
         checkpoint_every=min(1000, args.steps) * max(1, 10_000 // min(1000, args.steps)),
-        env_options=_options(REAL, args),
+        **_options(REAL, args),
         algo_config={"reprdice": args.reprdice_overrides,
-                     "valuedice": args.valuedice_overrides}.get(method, {}))
+                     "valuedice": args.valuedice_overrides}.get(method, {}),
+        representation_config=(args.representation_overrides
+                               if uses_auxiliary and representation is None else {})))
 
 
 RUN_FIELDS = ("algo", "task", "seed", "steps", "expert_episodes", "expert_dataset",
-              "aux_datasets", "representation", "algo_config", "env_options")
+              "aux_datasets", "representation", "algo_config", "representation_config",
+              "dynamics", "max_episode_steps")
 """The fields of a saved run that must equal the call's for the run to be reused."""
 
 
@@ -262,27 +326,27 @@ def _comparable(field: str, value: Any) -> Any:
     return value
 
 
-def run_clash(config: Any) -> list[str]:
-    """The fields in which the finished run at ``config.out`` differs from ``config``
+def run_clash(run: Run) -> list[str]:
+    """The fields in which the finished run at ``run.out`` differs from ``run``
     (empty when there is no finished run there, or it matches)."""
-    saved_path = Path(config.out) / "config.json"
-    if not (Path(config.out) / "summary.json").exists() or not saved_path.exists():
+    saved_path = run.out / "config.json"
+    if not (run.out / "summary.json").exists() or not saved_path.exists():
         return []
     saved = json.loads(saved_path.read_text())["run"]
-    wanted = dataclasses.asdict(config)
+    wanted = to_dict(run.options)
     return [f"{name} {saved.get(name)!r} (this call: {wanted[name]!r})" for name in RUN_FIELDS
             if _comparable(name, saved.get(name)) != _comparable(name, wanted[name])]
 
 
-def train_policy(config: Any) -> tuple[Any, float]:
-    """Train the run ``config`` (or reuse it, finished) and return its policy and its
-    training wall time (s)."""
+def train_policy(run: Run) -> tuple[Any, float]:
+    """Train ``run`` (or reuse it, finished) and return its policy and its training wall
+    time (s)."""
     from reprdice.policies import ActorPolicy
     from reprdice.training import train
 
-    out = Path(config.out)
+    out = run.out
     if not (out / "summary.json").exists():
-        train(config, progress=True)
+        train(run.options, out, progress=True)
     wall = json.loads((out / "summary.json").read_text())["wall_time_s"]
     return ActorPolicy.load(out / "policy.pt"), float(wall)
 
@@ -491,6 +555,10 @@ def result_setting(args: argparse.Namespace) -> dict[str, Any]:
             "max_episode_steps": args.max_episode_steps,
             "representation": None if args.representation is None else str(args.representation),
             "reprdice_overrides": {k: str(v) for k, v in args.reprdice_overrides.items()},
+            # only when ReprValueDICE pre-trains inline, so that results made with a given
+            # representation before the option still merge
+            **({"representation_overrides": args.representation_overrides}
+               if args.representation_overrides else {}),
             # only when given, so that results written before the option still merge
             **({"valuedice_overrides": {k: str(v) for k, v in args.valuedice_overrides.items()}}
                if args.valuedice_overrides else {})}
@@ -553,7 +621,8 @@ def method_setting(setting: dict[str, Any], method: str) -> dict[str, Any]:
     if method != "stock":
         keep |= {"steps", "expert_episodes"}
     if method == "reprdice":
-        keep |= {"aux_episodes", "representation", "reprdice_overrides"}
+        keep |= {"aux_episodes", "representation", "reprdice_overrides",
+                 "representation_overrides"}
     if method == "valuedice":
         keep |= {"valuedice_overrides"}
     return {k: v for k, v in setting.items() if k in keep}

@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from reprdice.config import to_dict
+
 TASKS = ("halfcheetah", "hopper", "walker2d", "ant")
 REPRESENTATION = "representation"  # the --set prefix of the representation config
 EXPERT_EPISODES = {"ant": 3}  # every other task: 1
@@ -109,10 +111,10 @@ class Job:
 
 def representation_config(budget: Budget, setting: str) -> "RepresentationConfig":
     """The representation config of ``setting`` under ``budget``."""
-    from reprdice.algos.base import config_from_dict
     from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict
 
-    return config_from_dict(RepresentationConfig, {**budget.repr_overrides, **SETTINGS[setting]})
+    return from_dict(RepresentationConfig, {**budget.repr_overrides, **SETTINGS[setting]})
 
 
 def stale_representation(directory: Path, wanted: "RepresentationConfig") -> list[str]:
@@ -235,21 +237,40 @@ def set_aside(run: Path, root: Path) -> Path:
     return Path(shutil.move(str(run), str(target)))
 
 
-def run_config(job: Job, budget: Budget) -> "RunConfig":
-    """The ``reprdice train`` run of a train job under ``budget``."""
-    from reprdice.training import RunConfig
+def run_config(job: Job, budget: Budget) -> "ImitateOptions":
+    """The ``reprdice train`` options of a train job under ``budget`` (its run directory
+    is ``job.out``)."""
+    from reprdice.training import ImitateOptions
 
     aux = (job.medium,) if job.medium else ()
-    return RunConfig(algo=job.algo, task=job.task, out=job.out,
-                     expert_episodes=job.expert_episodes, steps=budget.steps,
-                     seed=job.seed, expert_dataset=job.expert_dataset, aux_datasets=aux,
-                     representation=job.representation, eval_every=budget.eval_every,
-                     eval_episodes=budget.eval_episodes,
-                     # Logs must divide checkpoints, which fall on evaluations.
-                     log_every=math.gcd(1000, budget.eval_every),
-                     checkpoint_every=budget.eval_every,
-                     algo_config={**budget.algo_overrides.get(job.algo, {}),
-                                  **dict(job.overrides)})
+    return ImitateOptions(algo=job.algo, task=job.task,
+                          expert_episodes=job.expert_episodes, steps=budget.steps,
+                          seed=job.seed, expert_dataset=job.expert_dataset, aux_datasets=aux,
+                          representation=job.representation, eval_every=budget.eval_every,
+                          eval_episodes=budget.eval_episodes,
+                          # Logs must divide checkpoints, which fall on evaluations.
+                          log_every=math.gcd(1000, budget.eval_every),
+                          checkpoint_every=budget.eval_every,
+                          algo_config={**budget.algo_overrides.get(job.algo, {}),
+                                       **dict(job.overrides)})
+
+
+def pretrain_options(job: Job, budget: Budget) -> "PretrainOptions":
+    """The ``reprdice pretrain`` options of a pretrain job under ``budget`` (its artifact
+    directory is ``job.out``)."""
+    from reprdice.training import PretrainOptions
+
+    config = to_dict(representation_config(budget, job.setting))
+    given = {**budget.repr_overrides, **SETTINGS[job.setting]}
+    return PretrainOptions(task=job.task, seed=job.seed, expert_episodes=job.expert_episodes,
+                           expert_dataset=job.expert_dataset,
+                           datasets=(job.medium,) if job.medium else (),
+                           steps=config["steps"],
+                           # The grid pre-trains on the CPU; its runs take the default
+                           # device (CUDA when present).
+                           device="cpu",
+                           representation_config={name: config[name] for name in given
+                                                  if name != "steps"})
 
 
 def parse_overrides(values: list[str]) -> dict[str, dict[str, str]]:
@@ -258,8 +279,8 @@ def parse_overrides(values: list[str]) -> dict[str, dict[str, str]]:
     overrides the config of the grid's pre-trained representations
     (:func:`with_representation_overrides`)."""
     from reprdice.algos import make_config
-    from reprdice.algos.base import config_from_dict
     from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict
 
     algos = sorted({algo for _, algo, _, _ in GRID} | {REPRESENTATION})
     overrides: dict[str, dict[str, str]] = {}
@@ -275,7 +296,7 @@ def parse_overrides(values: list[str]) -> dict[str, dict[str, str]]:
     for algo, fields in overrides.items():
         # unknown field or bad value: ValueError naming it
         if algo == REPRESENTATION:
-            config_from_dict(RepresentationConfig, fields)
+            from_dict(RepresentationConfig, fields)
         else:
             make_config(algo, fields)
     return overrides
@@ -299,12 +320,25 @@ def clashing_runs(jobs: list[Job], budget: Budget) -> list[str]:
             continue
         saved_run = json.loads(Path(job.out, "config.json").read_text())["run"]
         saved = saved_run.get("algo_config", {})
-        if saved != run_config(job, budget).algo_config:
+        if canonical_overrides(job.algo, saved) != run_config(job, budget).algo_config:
             clashes.append(f"{job.out} (made with {saved or 'no overrides'})")
         elif saved_run.get("expert_episodes", 1) != job.expert_episodes:
             clashes.append(f"{job.out} (made on {saved_run.get('expert_episodes', 1)} "
                            f"demonstration(s), not {job.expert_episodes})")
     return clashes
+
+
+def canonical_overrides(algo: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` of ``algo``'s config as the typed values they stand for (``"1e-5"`` and
+    ``1e-05`` alike), as a run's options hold them; as given when the config refuses them
+    (a field since removed), so that they differ from any the grid asks for now."""
+    from reprdice.algos import make_config
+
+    try:
+        values = to_dict(make_config(algo, overrides))
+    except ValueError:
+        return dict(overrides)
+    return {name: values[name] for name in overrides}
 
 
 def clashing_representations(jobs: list[Job]) -> list[str]:
@@ -323,28 +357,19 @@ def clashing_representations(jobs: list[Job]) -> list[str]:
 
 
 def execute(job: Job, budget: Budget) -> str:
-    """Run one job in this process (a worker of the pool), on one torch thread."""
+    """Run one job in this process (a worker of the pool), on one torch thread: the job
+    ``reprdice pretrain`` or ``reprdice train`` runs, resuming an interrupted one."""
     import torch
 
-    from reprdice.algos.base import load_imitation_data
-    from reprdice.training.pretraining import interrupted_step, pretrain
-    from reprdice.training import JsonlSink, train
+    from reprdice.training import train
+    from reprdice.training.jobs import pretrain_representation
 
     torch.set_num_threads(1)
     started = time.perf_counter()
-    aux = (job.medium,) if job.medium else ()
     if job.kind == "pretrain":
-        data = load_imitation_data(job.task, job.expert_episodes, job.expert_dataset, aux)
-        config = representation_config(budget, job.setting)
-        # An interrupted pre-training resumes from its checkpoint, as runs do.
-        sink = JsonlSink(Path(job.out) / "metrics.jsonl", resume_step=interrupted_step(job.out))
-        try:
-            pretrain(data, config, seed=job.seed, sink=sink, out=job.out)
-        finally:
-            sink.close()
+        pretrain_representation(pretrain_options(job, budget), job.out)
     else:
-        run = run_config(job, budget)
-        train(run)
+        train(run_config(job, budget), job.out)
     return f"{job.kind} {job.algo or ''} {job.task} seed {job.seed}: {time.perf_counter() - started:.0f} s"
 
 

@@ -1,10 +1,17 @@
 // Shared helpers of the dashboard pages: API calls, the header, formatting, live events.
 "use strict";
 
+// Every call carries the login cookie (same origin) and the header that tells the server
+// it comes from the dashboard's own pages; without a valid login it goes to the login page.
 async function api(path, options = {}) {
-  const init = { headers: { "Content-Type": "application/json" }, ...options };
+  const init = { credentials: "same-origin", ...options,
+                 headers: { "Content-Type": "application/json", "X-Requested-With": "reprdice",
+                            ...(options.headers || {}) } };
   if (init.body && typeof init.body !== "string") init.body = JSON.stringify(init.body);
   const response = await fetch(path, init);
+  if (response.status === 401 && !options.noLoginRedirect) {
+    location.href = `/ui/login.html?next=${encodeURIComponent(location.pathname + location.search)}`;
+  }
   const text = await response.text();
   const body = text ? JSON.parse(text) : null;
   if (!response.ok) {
@@ -77,11 +84,20 @@ function progressBar(job) {
 function renderHeader(active) {
   const links = [["index", "Runs"], ["compare", "Compare"], ["launch", "Launch"], ["datasets", "Datasets"]];
   const health = el("span", { class: "health", id: "health" }, "");
+  const user = el("span", { class: "user", id: "user" }, "");
   document.body.prepend(el("header", {},
     el("span", { class: "brand" }, "reprdice"),
     el("nav", {}, links.map(([page, label]) =>
       el("a", { href: `/ui/${page}.html`, class: page === active ? "active" : null }, label))),
-    health));
+    health, user));
+  api("/api/session").then((s) => {
+    if (!s.auth) return;
+    user.replaceChildren(`${s.user}${s.can_write ? "" : " (read-only)"} · `,
+      el("a", { href: "#", onclick: async (e) => {
+        e.preventDefault(); await api("/api/session", { method: "DELETE" });
+        location.href = "/ui/login.html";
+      } }, "log out"));
+  }).catch(() => {});
   const update = () => api("/api/health").then((h) => {
     health.textContent = `v${h.version} · ${h.database} · jobs on ${h.executor} · ${h.running} running · ${h.queued} queued · ${h.workers} worker(s)`;
   }).catch(() => { health.textContent = "server unreachable"; });

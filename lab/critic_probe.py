@@ -9,7 +9,8 @@ ReprValueDICE, how much of the critic's preference among actions does phi^T omeg
 
 Trains the learner (``--algo``, ValueDICE by default) on the task's first expert
 demonstration (``--set FIELD=VALUE`` changes its config; ReprValueDICE reuses the
-representation artifact ``--representation`` or pre-trains one inline) and, at each
+representation artifact ``--representation`` or pre-trains one inline, whose config
+``--set-representation FIELD=VALUE`` changes) and, at each
 checkpoint, for each demonstration row t (``--rows``: t = 0 is the episode's first state)
 prints:
 
@@ -108,19 +109,28 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="ReprValueDICE: a representation artifact to reuse")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="FIELD=VALUE", help="a config field of --algo (repeatable)")
+    parser.add_argument("--set-representation", action="append", default=[],
+                        metavar="FIELD=VALUE",
+                        help="ReprValueDICE without --representation: a config field of the "
+                             "representation it pre-trains (repeatable; the fields: reprdice "
+                             "algos representation)")
     parser.add_argument("--rows", type=int, nargs="+", default=[0, 5, 500],
                         help="demonstration rows to probe (0: the first state)")
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    for text in args.overrides:
-        if "=" not in text:
-            parser.error(f"--set {text!r}: expected FIELD=VALUE")
+    for flag, items in (("--set", args.overrides),
+                        ("--set-representation", args.set_representation)):
+        for text in items:
+            if "=" not in text:
+                parser.error(f"{flag} {text!r}: expected FIELD=VALUE")
     if args.steps < 1 or args.every < 1:
         parser.error("--steps and --every must be >= 1")
     if args.representation is not None and args.algo != "reprdice":
         parser.error("--representation needs --algo reprdice")
+    if args.set_representation and (args.algo != "reprdice" or args.representation is not None):
+        parser.error("--set-representation needs --algo reprdice without --representation")
     return args
 
 
@@ -128,13 +138,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from reprdice.algos import make_config
     from reprdice.algos.base import load_imitation_data
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict, parse_assignments
     from reprdice.training.loop import build_learner
 
     try:
-        config = make_config(args.algo, dict(t.split("=", 1) for t in args.overrides))
+        config = make_config(args.algo, parse_assignments(args.overrides))
+        representation_config = from_dict(RepresentationConfig,
+                                          parse_assignments(args.set_representation))
         data = load_imitation_data(args.task, 1)
         learner = build_learner(args.algo, data, config, args.seed, torch.device("cpu"),
-                                args.representation)
+                                args.representation, representation_config)
     except (ValueError, TypeError, FileNotFoundError) as error:
         print(f"critic_probe: {error}", file=sys.stderr)
         return 2
@@ -142,7 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(rows) < len(args.rows):
         print(f"critic_probe: rows beyond the demonstration's {len(learner.expert)} dropped",
               file=sys.stderr)
-    print(f"{ALGOS[args.algo]} on {args.task}, one demonstration, {' '.join(args.overrides) or 'defaults'}")
+    settings = [*args.overrides, *(f"representation.{t}" for t in args.set_representation)]
+    print(f"{ALGOS[args.algo]} on {args.task}, one demonstration, "
+          f"{' '.join(settings) or 'defaults'}")
     for step in range(1, args.steps + 1):
         learner.update(learner.next_batch())
         if step % args.every == 0:

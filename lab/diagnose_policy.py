@@ -55,6 +55,15 @@ def run_settings(run: Path) -> dict:
     return json.loads(config.read_text())["run"] if config.is_file() else {}
 
 
+def run_env_options(run: Path) -> dict | None:
+    """The environment options a run trained with (None: the task's own)."""
+    settings = run_settings(run)
+    options = {name: settings[name] for name in ("dynamics", "max_episode_steps")
+               if settings.get(name) is not None}
+    # Run directories written before these were options of their own hold them together.
+    return options or settings.get("env_options") or None
+
+
 def expert_episodes(task: str, run: Path) -> tuple[list[dict[str, np.ndarray]],
                                                    list[dict[str, np.ndarray]]]:
     """(the expert episodes a run imitated, those it did not), as its training read them."""
@@ -62,8 +71,7 @@ def expert_episodes(task: str, run: Path) -> tuple[list[dict[str, np.ndarray]],
 
     config = run_settings(run)
     data = load_imitation_data(task, int(config.get("expert_episodes", 1)),
-                               config.get("expert_dataset"),
-                               env_options=config.get("env_options") or None)
+                               config.get("expert_dataset"), env_options=run_env_options(run))
     imitated = [data.expert.episode(i) for i in range(data.expert.num_episodes)]
     if data.held_out is None:  # the run imitated every episode of its expert dataset
         return imitated, []
@@ -114,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from reprdice import envs
-    from reprdice.cli import load_any_policy
+    from reprdice.training.jobs import load_any_policy
 
     torch.set_num_threads(1)
     if args.task not in envs.names():
@@ -148,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             cells = []
             for k in args.handover:
                 score, length = handover(args.task, policy, k, args.episodes,
-                                         run_settings(folders[run]).get("env_options") or None)
+                                         run_env_options(folders[run]))
                 cells.append(f"{score:8.1f} ({length:4.0f})")
             print(f"{run:{width}s}" + "".join(f"{c:>16s}" for c in cells))
     return 0

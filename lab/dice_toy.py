@@ -4,7 +4,8 @@ enough to answer in minutes without a simulator?
 
     python lab/dice_toy.py                      # BC, ValueDICE and two of its options
     python lab/dice_toy.py valuedice valuedice:dual_steps=3:update_order=alternating
-    python lab/dice_toy.py reprdice:repr_steps=2000:repr_feature_dim=256 --steps 5000
+    python lab/dice_toy.py reprdice:representation.steps=2000:representation.feature_dim=256 \
+        --steps 5000
 
 The data is :mod:`reprdice.data.synthetic`'s noisy linear system (11 state and 3 action
 dimensions, expert a = tanh(K s)): one expert episode of ``--expert-steps`` transitions to
@@ -12,7 +13,9 @@ imitate, like the MuJoCo experiments' one trajectory. Every ``--every`` updates 
 gets the mean squared error between the policy's mean action and the expert's on the
 states of 5 held-out episodes, which no learner sees. Each run is ``ALGO`` or
 ``ALGO:FIELD=VALUE[:FIELD=VALUE...]`` with the algorithm's config fields, at their default
-sizes otherwise. Runs in minutes on one thread.
+sizes otherwise; an algorithm that works on a representation (ReprValueDICE) pre-trains
+one first, whose config fields are written ``representation.FIELD=VALUE``. Runs in
+minutes on one thread.
 """
 
 from __future__ import annotations
@@ -21,13 +24,14 @@ import argparse
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 DEFAULT_RUNS = ("bc", "valuedice", "valuedice:dual_steps=5", "valuedice:actor_average=0.999")
 HELD_OUT_EPISODES, HELD_OUT_STEPS = 5, 200
+REPRESENTATION = "representation."  # the prefix of a representation config field in a run
 
 
 @dataclass(frozen=True)
@@ -35,24 +39,40 @@ class RunSpec:
     label: str
     algo: str
     overrides: dict[str, str]
+    representation_overrides: dict[str, str] = field(default_factory=dict)
+    """Fields of the representation the learner pre-trains first (algorithms that use one)."""
+
+    def representation_config(self) -> Any:
+        from reprdice.algos.representation import RepresentationConfig
+        from reprdice.config import from_dict
+
+        return from_dict(RepresentationConfig, self.representation_overrides)
 
 
 def parse_run(text: str) -> RunSpec:
-    """``ALGO[:FIELD=VALUE:...]`` -> a RunSpec, checked against the algorithm's config
-    (ValueError with the reason otherwise)."""
-    from reprdice.algos import ALGORITHMS, make_config
+    """``ALGO[:FIELD=VALUE:...]`` -> a RunSpec, checked against the algorithm's config and,
+    for ``representation.FIELD``, the representation's (ValueError with the reason
+    otherwise)."""
+    from reprdice.algos import ALGORITHMS, get_algorithm, make_config
 
     algo, _, rest = text.partition(":")
     if algo not in ALGORITHMS:
         raise ValueError(f"{text}: unknown algorithm {algo!r} ({', '.join(ALGORITHMS)})")
-    overrides = {}
+    overrides, representation = {}, {}
     for item in filter(None, rest.split(":")):  # values may hold commas: hidden=32,32
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise ValueError(f"{text}: expected FIELD=VALUE, got {item!r}")
-        overrides[name] = value
+        if name.startswith(REPRESENTATION):
+            representation[name.removeprefix(REPRESENTATION)] = value
+        else:
+            overrides[name] = value
+    if representation and not get_algorithm(algo).uses_representation:
+        raise ValueError(f"{text}: {algo} pre-trains no representation")
     make_config(algo, overrides)  # unknown field or bad value: ValueError naming it
-    return RunSpec(text, algo, overrides)
+    spec = RunSpec(text, algo, overrides, representation)
+    spec.representation_config()  # the same for the representation's fields
+    return spec
 
 
 def held_out_error(policy: Any, states: np.ndarray) -> float:
@@ -78,7 +98,8 @@ def run_one(spec: RunSpec, steps: int, every: int, seed: int, expert_steps: int
                              for i in range(held_out.num_episodes)])
     data = ImitationData("hopper", expert, None, {"expert_transitions": expert.num_transitions})
     learner = build_learner(spec.algo, data, make_config(spec.algo, spec.overrides), seed,
-                            torch.device("cpu"))
+                            torch.device("cpu"),
+                            representation_config=spec.representation_config())
     started = time.perf_counter()
     errors = []
     for step in range(1, steps + 1):

@@ -1,7 +1,10 @@
 """The ``reprdice`` command line.
 
-Every failure the user can fix (a bad file, an unknown task, a clashing run directory)
-ends in one line on stderr and a non-zero exit, never a traceback.
+The options of ``collect``, ``pretrain``, ``train`` and ``eval`` are derived from their
+declarations in :mod:`reprdice.training.options` (each field's type, default, bounds,
+choices and help), the same ones the dashboard's job forms come from. Every failure the
+user can fix (a bad value, a bad file, an unknown task, a clashing run directory) ends in
+one line on stderr and a non-zero exit, never a traceback.
 """
 
 from __future__ import annotations
@@ -9,55 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
 DEMO_STEPS = 3000
-
-
-def _add_task(parser: argparse.ArgumentParser, required: bool = True) -> None:
-    from reprdice import envs
-    parser.add_argument("--task", required=required, choices=envs.names(), metavar="TASK",
-                        help=f"task to use: {', '.join(envs.names())}")
-
-
-def _add_dynamics(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dynamics", choices=("sim", "real"), default=None,
-                        help="Go2 tasks: the nominal simulator (sim, default) or the shifted "
-                             "'real robot' (real)")
-
-
-def _env_options(args: argparse.Namespace) -> dict[str, Any]:
-    """Environment options from the command line; --dynamics is for Go2 tasks only."""
-    if getattr(args, "dynamics", None) is None:
-        return {}
-    from reprdice import envs
-    if envs.get_spec(args.task).family != "go2":
-        raise ValueError(f"--dynamics applies to the Go2 tasks, not {args.task}")
-    return {"dynamics": args.dynamics}
-
-
-class AtLeast:
-    """An argparse ``type``: an integer no smaller than ``least``.
-
-    argparse refuses a smaller value with one line naming the option, and the app's job
-    forms, built from these parsers, read ``least`` to refuse it at submission (a 422).
-    """
-
-    def __init__(self, least: int) -> None:
-        self.least = least
-        self.__name__ = f"integer >= {least}"  # argparse's "invalid ... value" names it
-
-    def __call__(self, text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < self.least:
-            raise argparse.ArgumentTypeError(f"must be at least {self.least}, got {value}")
-        return value
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -78,107 +39,158 @@ class CommandExtension:
     run: Callable[[argparse.Namespace], None]
 
 
+def _count(text: str) -> int:
+    """An argparse ``type``: a positive integer (the CLI's own flags, not job options)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _value_type(spec: Any) -> Callable[[str], Any]:
+    """An argparse ``type`` that converts and checks one value as the option declares, so
+    argparse refuses a bad one in one line naming the flag."""
+    from reprdice.config import OptionError, check_value, convert
+
+    def parse(text: str) -> Any:
+        try:
+            value = convert(spec, text)
+            check_value(spec, value)
+        except OptionError as error:
+            raise argparse.ArgumentTypeError(error.message) from None
+        return value
+
+    parse.__name__ = spec.type  # argparse's "invalid ... value" names it
+    return parse
+
+
+def _help(spec: Any) -> str:
+    text = " ".join(spec.doc.split())
+    if spec.required or spec.default in (None, [], {}):
+        return text
+    default = ",".join(map(str, spec.default)) if isinstance(spec.default, list) else spec.default
+    return f"{text} (default {default})"
+
+
+def add_options(parser: argparse.ArgumentParser, cls: type,
+                aliases: dict[str, tuple[str, ...]] | None = None) -> None:
+    """Add one flag per option of the options dataclass ``cls`` (``steps`` -> ``--steps``,
+    or the option's declared ``flag``). Defaults stay the dataclass's: a flag not given is
+    not set, so :func:`options_from_args` leaves the default to the declaration."""
+    from reprdice.config import describe
+
+    for spec in describe(cls):
+        if spec.constraint.server_set:
+            continue
+        flags = ["--" + (spec.constraint.flag or spec.name.replace("_", "-")),
+                 *(aliases or {}).get(spec.name, ())]
+        kwargs: dict[str, Any] = {"dest": spec.name, "help": _help(spec),
+                                  "default": argparse.SUPPRESS}
+        origin = typing.get_origin(spec.annotation)
+        if origin is dict:
+            kwargs.update(action="append", metavar="FIELD=VALUE")
+        elif origin is tuple:
+            kwargs.update(action="append", metavar=spec.name.rstrip("s").upper())
+        elif spec.annotation is bool:
+            kwargs.update(action=argparse.BooleanOptionalAction)
+        else:
+            kwargs.update(type=_value_type(spec), required=spec.required)
+            if spec.choices is not None:
+                kwargs["choices"] = spec.choices
+                if len(spec.choices) > 4:
+                    kwargs["metavar"] = spec.name.upper()
+                    kwargs["help"] += f": {', '.join(map(str, spec.choices))}"
+        parser.add_argument(*flags, **kwargs)
+
+
+def options_from_args(cls: type, args: argparse.Namespace,
+                      flags: dict[str, str] | None = None) -> Any:
+    """The options dataclass ``cls`` from the flags :func:`add_options` added: those given,
+    the declaration's defaults for the rest. A refused value is a ValueError naming its
+    flag (``flags`` maps an option to the flag this command calls it by)."""
+    from reprdice.config import OptionError, convert, describe, parse_assignments
+
+    values = {}
+    for spec in describe(cls):
+        if not hasattr(args, spec.name):
+            continue
+        value = getattr(args, spec.name)
+        origin = typing.get_origin(spec.annotation)
+        if origin is dict:
+            value = parse_assignments(value)
+        elif origin is tuple:
+            value = convert(spec, list(value))
+        values[spec.name] = value
+    try:
+        return cls(**values)
+    except OptionError as error:
+        # Named as the user typed it: checkpoint_every -> --checkpoint-every,
+        # algo_config.lr -> --set lr.
+        head, _, rest = error.field.partition(".")
+        spec = next((s for s in describe(cls) if s.name == head), None)
+        name = (flags or {}).get(head) or (spec.constraint.flag if spec else None)
+        flag = "--" + (name or head.replace("_", "-"))
+        raise ValueError(f"{flag}{' ' + rest if rest else ''}: {error.message}") from None
+
+
 def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.ArgumentParser:
+    from reprdice import envs
     from reprdice.algos import ALGORITHMS, REPRESENTATION
-    from reprdice.experts import POLICY_NAMES, QUALITIES
+    from reprdice.training.options import (CollectOptions, EvaluateOptions, ImitateOptions,
+                                           PretrainOptions)
 
     parser = OneLineErrorParser(
         prog="reprdice",
         description="Offline imitation learning on pre-trained dynamics representations.")
-    parser.add_argument("--threads", type=AtLeast(1), default=1,
+    parser.add_argument("--threads", type=_count, default=1, metavar="N",
                         help="torch CPU threads (default 1: these networks are small, and "
                              "several threads slow down badly when other processes are busy)")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    collect = commands.add_parser(
-        "collect", help="generate a dataset from a shipped policy",
-        description="Generate a dataset with a shipped policy, deterministically from a seed.")
-    _add_task(collect)
-    _add_dynamics(collect)
-    collect.add_argument("--quality", required=True, choices=QUALITIES,
-                         help="which policy acts: the expert (mean action; the stock "
-                              "controller on Go2 tasks), the medium policy (sampled actions; "
-                              "on Go2 the perturbed controller under random commands) or "
-                              "uniform random actions")
-    collect.add_argument("--episodes", type=AtLeast(1), default=None,
-                         help="episodes to record (default: 40 expert, 160 medium, 40 random; "
-                              "Go2: 17, 180, 20 episodes of up to 20 s)")
-    collect.add_argument("--seed", type=AtLeast(0), default=0,
-                         help="episode i starts from reset(seed=SEED+i); also seeds action noise")
-    collect.add_argument("--actions", choices=("mean", "sampled"), default=None,
-                         help="MuJoCo expert and medium policies: record the actor's mean "
-                              "action or a sample of its Gaussian (default: mean for expert, "
-                              "sampled for medium)")
+    def command(name: str, options: type | None, help: str, **kwargs: Any) -> argparse.ArgumentParser:
+        # The options' docstring, less its "``reprdice NAME``: " lead.
+        description = (" ".join((options.__doc__ or "").split()).split("``: ", 1)[-1]
+                       if options else help)
+        sub = commands.add_parser(name, help=help, description=description)
+        if options is not None:
+            add_options(sub, options, **kwargs)
+        return sub
+
+    collect = command("collect", CollectOptions, "generate a dataset from a shipped policy")
     collect.add_argument("--out", type=Path, default=None,
                          help="output .npz (default: runs/datasets/TASK/QUALITY[_DYNAMICS]_Nep_seedS.npz)")
 
-    imp = commands.add_parser(
-        "import", help="convert a ValueDICE, D4RL or Minari dataset into reprdice's format",
-        description="Convert a dataset in another format into reprdice's .npz format.")
+    imp = command("import", None, "convert a ValueDICE, D4RL or Minari dataset into reprdice's format")
     imp.add_argument("--format", required=True, choices=("valuedice", "d4rl", "minari"),
                      help="valuedice: npz with states, actions, next_states, dones; d4rl: "
                           "HDF5 with observations, actions, rewards, terminals, timeouts; "
                           "minari: a Minari dataset directory")
     imp.add_argument("src", type=Path, help="file or directory to read")
-    _add_task(imp)
+    imp.add_argument("--task", required=True, choices=envs.names(), metavar="TASK",
+                     help=f"task the data was recorded on: {', '.join(envs.names())}")
     imp.add_argument("--out", type=Path, required=True, help="output .npz")
 
-    train = commands.add_parser(
-        "train", help="train an imitation policy",
-        description="Train an imitation policy; writes config.json, metrics.jsonl, "
-                    "checkpoint.pt, policy.pt and summary.json into --out. Started again "
-                    "on an unfinished run directory, it resumes from the checkpoint.")
-    train.add_argument("--algo", required=True, choices=sorted(ALGORITHMS),
-                       help="; ".join(f"{k}: {v.summary}" for k, v in ALGORITHMS.items()))
-    _add_task(train)
-    _add_dynamics(train)
-    _add_run_options(train, steps=100_000, out="run directory",
-                     config="the algorithm's config, e.g. --set lr=3e-4 (the fields: "
-                            "reprdice algos ALGO)")
-    train.add_argument("--aux-dataset", action="append", default=[], dest="aux_datasets",
-                       help="auxiliary dataset .npz; repeat for several")
-    train.add_argument("--representation", default=None,
-                       help="pretrained representation directory to reuse")
-    train.add_argument("--eval-every", type=AtLeast(0), default=10_000,
-                       help="updates between evaluations, 0 for the end only (default 10000)")
-    train.add_argument("--eval-episodes", type=AtLeast(1), default=20,
-                       help="episodes per evaluation (default 20, the paper's protocol)")
-    train.add_argument("--checkpoint-every", type=AtLeast(1), default=10_000,
-                       help="updates between checkpoints, a multiple of --log-every (default 10000)")
+    train = command("train", ImitateOptions, "train an imitation policy")
+    train.add_argument("--out", required=True,
+                       help="run directory: config.json, metrics.jsonl, checkpoint.pt, "
+                            "policy.pt and summary.json; started again on an unfinished run "
+                            "directory, the run resumes from its checkpoint")
+    train.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    pre = commands.add_parser(
-        "pretrain", help="pre-train a dynamics representation (phi, mu) artifact",
-        description="Pre-train phi(s,a), mu(s') on the expert data plus any auxiliary data "
-                    "and write a representation artifact (weights, normaliser, config, data "
-                    "provenance, diagnostics) into --out, reusable by "
-                    "'reprdice train --algo reprdice --representation DIR'.")
-    _add_task(pre)
-    pre.add_argument("--dataset", action="append", default=[], dest="datasets",
-                     help="auxiliary dataset .npz (same dynamics, any policy); repeat for several")
-    # --steps 0 writes the untrained phi, mu: the control of an ablation.
-    _add_run_options(pre, steps=50_000, out="artifact directory",
-                     config="the representation config, e.g. --set feature_dim=256 (the "
-                            "fields: reprdice algos representation)",
-                     least_steps=0)
-    pre.add_argument("--eval-every", type=AtLeast(0), default=5000,
-                     help="updates between held-out diagnostics (default 5000)")
-    pre.add_argument("--checkpoint-every", type=AtLeast(1), default=10_000,
-                     help="updates between checkpoints, a multiple of --log-every; an "
-                          "interrupted pre-training resumes from its last one when run again "
-                          "with the same --out (default 10000)")
+    # In `reprdice pretrain`, --set is the representation's (the only config it has).
+    pre = command("pretrain", PretrainOptions,
+                  "pre-train a dynamics representation (phi, mu) artifact",
+                  aliases={"representation_config": ("--set",)})
+    pre.add_argument("--out", required=True,
+                     help="artifact directory (weights, normaliser, config, data provenance, "
+                          "diagnostics), reusable by 'reprdice train --algo reprdice "
+                          "--representation DIR'")
+    pre.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    ev = commands.add_parser(
-        "eval", help="evaluate a policy by the paper's protocol",
-        description="Evaluate a policy: 20 episodes from random initial states, mean "
-                    "action; prints raw and normalised return.")
-    _add_task(ev)
-    _add_dynamics(ev)
-    source = ev.add_mutually_exclusive_group(required=True)
-    source.add_argument("--policy", help=f"a shipped policy ({', '.join(POLICY_NAMES)}; stock "
-                                         "is the Go2 controller), a run directory or a "
-                                         "policy .pt file")
-    ev.add_argument("--episodes", type=AtLeast(1), default=20, help="episodes (default 20)")
-    ev.add_argument("--seed", type=AtLeast(0), default=0, help="evaluation seed (default 0)")
+    ev = command("eval", EvaluateOptions, "evaluate a policy by the paper's protocol")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.add_argument("--record", type=Path, default=None, metavar="DIR",
                     help="also record the first evaluation episode for playback (qpos per "
@@ -208,8 +220,10 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
         "demo", help="short end-to-end demo: BC on one Hopper demonstration",
         description="Generates the expert data if needed, trains BC on one expert "
                     "trajectory and prints its normalised score.")
-    _add_task(demo, required=False)
-    demo.add_argument("--steps", type=AtLeast(1), default=DEMO_STEPS, help=f"updates (default {DEMO_STEPS})")
+    demo.add_argument("--task", default="hopper", choices=envs.names(), metavar="TASK",
+                      help="task (default hopper)")
+    demo.add_argument("--steps", type=_count, default=DEMO_STEPS, metavar="N",
+                      help=f"updates (default {DEMO_STEPS})")
     demo.add_argument("--out", default=None, help="run directory (default runs/demo-TASK-<time>)")
 
     for extension in extensions:
@@ -217,48 +231,12 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
     return parser
 
 
-def _add_run_options(parser: argparse.ArgumentParser, steps: int, out: str, config: str,
-                     least_steps: int = 1) -> None:
-    """Options every training command shares (train, pretrain)."""
-    parser.add_argument("--expert-episodes", type=AtLeast(1), default=1,
-                        help="expert trajectories, the first ones of the expert dataset (default 1)")
-    parser.add_argument("--expert-dataset", default=None,
-                        help="expert dataset .npz (default: the shipped expert data of TASK)")
-    parser.add_argument("--steps", type=AtLeast(least_steps), default=steps,
-                        help=f"gradient updates (default {steps})")
-    parser.add_argument("--seed", type=AtLeast(0), default=0, help="seed of everything random (default 0)")
-    parser.add_argument("--out", required=True, help=out)
-    parser.add_argument("--log-every", type=AtLeast(1), default=1000,
-                        help="updates between metric records (default 1000)")
-    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
-                        help="auto picks CUDA when present (default auto)")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help=f"override a field of {config}")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def parse_sets(items: list[str]) -> dict[str, Any]:
-    """``FIELD=VALUE`` strings (``--set``) as a dict of config overrides."""
-    values = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
-        values[key.strip()] = value.strip()
-    return values
-
-
 def cmd_collect(args: argparse.Namespace) -> None:
-    from reprdice.data import save_dataset
-    from reprdice.experts.collect import collect, default_dataset_path, default_episodes
+    from reprdice.training.jobs import collect_dataset
+    from reprdice.training.options import CollectOptions
 
-    env_options = _env_options(args)
-    episodes = default_episodes(args.task, args.quality) if args.episodes is None else args.episodes
-    out = args.out or default_dataset_path(args.task, args.quality, episodes, args.seed,
-                                           env_options.get("dynamics"), args.actions)
-    dataset = collect(args.task, args.quality, episodes, args.seed, progress=True,
-                      env_options=env_options, actions=args.actions)
-    save_dataset(dataset, out)
+    dataset, out = collect_dataset(options_from_args(CollectOptions, args), args.out,
+                                   progress=True)
     returns = dataset.episode_returns
     print(f"wrote {out}: {dataset.num_episodes} episodes, {dataset.num_transitions} steps, "
           f"return {returns.mean():.1f} +- {returns.std():.1f}")
@@ -274,104 +252,57 @@ def cmd_import(args: argparse.Namespace) -> None:
           f"from {args.format} {args.src}")
 
 
-def _run_training(config, quiet: bool = False) -> dict[str, Any]:
+def _train(options: Any, out: str, quiet: bool = False) -> dict[str, Any]:
     from reprdice.training import train
-    return train(config, progress=not quiet)
+    return train(options, out, progress=not quiet)
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from reprdice.training import RunConfig
+    from reprdice.training.options import ImitateOptions
 
-    config = RunConfig(
-        algo=args.algo, task=args.task, out=args.out, expert_episodes=args.expert_episodes,
-        steps=args.steps, seed=args.seed, expert_dataset=args.expert_dataset,
-        aux_datasets=tuple(args.aux_datasets), representation=args.representation,
-        eval_every=args.eval_every, eval_episodes=args.eval_episodes, log_every=args.log_every,
-        checkpoint_every=args.checkpoint_every, device=args.device,
-        algo_config=parse_sets(args.set), env_options=_env_options(args))
-    summary = _run_training(config, quiet=args.quiet)
+    options = options_from_args(ImitateOptions, args)
+    summary = _train(options, args.out, quiet=args.quiet)
     score = summary["normalized_score"]
-    print(f"{args.algo} on {args.task}: return {summary['return_mean']:.1f} +- "
+    print(f"{options.algo} on {options.task}: return {summary['return_mean']:.1f} +- "
           f"{summary['return_std']:.1f}" + (f", normalised score {score:.1f}" if score is not None else "")
           + f"  ({summary['wall_time_s']:.0f} s; {args.out}/summary.json)")
 
 
 def cmd_pretrain(args: argparse.Namespace) -> None:
-    from reprdice.algos.base import config_from_dict, load_imitation_data
-    from reprdice.algos.representation import RepresentationConfig
-    from reprdice.algos.representation_artifact import META_FILE
     from reprdice.evaluation.ranking import action_ranking_text
-    from reprdice.training import RunError
-    from reprdice.training.loop import resolve_device
-    from reprdice.training.pretraining import pretrain, pretraining_output
+    from reprdice.training.jobs import pretrain_representation
+    from reprdice.training.options import PretrainOptions
 
-    out = Path(args.out)
-    if (out / META_FILE).exists():
-        raise RunError(f"{out} already holds a representation; choose another --out or delete it")
-    if args.checkpoint_every % args.log_every:
-        raise ValueError(f"--checkpoint-every ({args.checkpoint_every}) must be a multiple of "
-                         f"--log-every ({args.log_every})")
-    config = config_from_dict(RepresentationConfig, {**parse_sets(args.set), "steps": args.steps})
-    data = load_imitation_data(args.task, args.expert_episodes, args.expert_dataset,
-                               tuple(args.datasets), progress=not args.quiet)
-    out.mkdir(parents=True, exist_ok=True)
-    with pretraining_output(out, config.steps, "pre-training", not args.quiet) as (sink, on_step):
-        representation = pretrain(data, config, seed=args.seed, device=resolve_device(args.device),
-                                  sink=sink, out=out, log_every=args.log_every,
-                                  eval_every=args.eval_every,
-                                  checkpoint_every=args.checkpoint_every, on_step=on_step)
-    diagnostics = representation.diagnostics
-    print(f"wrote {out}: k={representation.feature_dim}, {data.provenance['expert_transitions']} "
-          f"expert + {data.provenance['aux_transitions']} auxiliary transitions"
+    options = options_from_args(PretrainOptions, args, flags={"representation_config": "set"})
+    representation = pretrain_representation(options, args.out, progress=not args.quiet)
+    diagnostics, provenance = representation.diagnostics, representation.provenance
+    print(f"wrote {args.out}: k={representation.feature_dim}, "
+          f"{provenance.get('expert_transitions')} expert + "
+          f"{provenance.get('aux_transitions')} auxiliary transitions"
           + (f", ranking accuracy {diagnostics['repr/ranking_accuracy']:.3f}"
              if "repr/ranking_accuracy" in diagnostics else "")
           + action_ranking_text(diagnostics))
 
 
-def load_any_policy(task: str, source: str):
-    """A shipped policy name, a run directory (its policy.pt) or a policy file; a ValueError
-    when a trained policy's sizes do not fit ``task``."""
-    from reprdice import envs
-    from reprdice.experts import POLICY_NAMES, load_policy
-    from reprdice.policies import ActorPolicy
-
-    if source in POLICY_NAMES:
-        return load_policy(task, source)
-    path = Path(source)
-    if path.is_dir():
-        path = path / "policy.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"{source}: not a shipped policy name ({', '.join(POLICY_NAMES)}), "
-                                f"run directory with policy.pt, or policy file")
-    policy = ActorPolicy.load(path)
-    spec = envs.get_spec(task)
-    if (policy.obs_dim, policy.act_dim) != (spec.obs_dim, spec.act_dim):
-        # e.g. a go2-trot policy from before that task's observation gained its gait clock
-        raise ValueError(f"{source}: the policy reads {policy.obs_dim} observation features "
-                         f"and writes {policy.act_dim} actions, but task {task} has "
-                         f"{spec.obs_dim} and {spec.act_dim}")
-    return policy
-
-
 def cmd_eval(args: argparse.Namespace) -> None:
-    from reprdice.evaluation.protocol import evaluate
+    from reprdice.training.jobs import evaluate_policy, summary_of
+    from reprdice.training.options import EvaluateOptions
 
-    env_options = _env_options(args)
-    policy = load_any_policy(args.task, args.policy)
-    result = evaluate(policy, args.task, args.episodes, seed=args.seed,
-                      deterministic=args.policy != "random", env_options=env_options)
+    options = options_from_args(EvaluateOptions, args)
+    policy, result = evaluate_policy(options)
     if args.record is not None:
         from reprdice.evaluation.protocol import EVAL_SEED_OFFSET
         from reprdice.evaluation.recording import record_rollout
-        record_rollout(policy, args.task, seed=EVAL_SEED_OFFSET + args.seed,
-                       deterministic=args.policy != "random",
-                       env_options=env_options).save(args.record / "episode_0.npz")
+        record_rollout(policy, options.task, seed=EVAL_SEED_OFFSET + options.seed,
+                       deterministic=options.policy != "random",
+                       env_options=options.env_options).save(args.record / "episode_0.npz")
     if args.json:
-        print(json.dumps({"policy": args.policy, **env_options, **result.as_dict()}, indent=2))
+        print(json.dumps(summary_of(result, options), indent=2))
         return
     score = result.normalized_score
-    print(f"{args.task} {args.policy}: return {result.return_mean:.1f} +- {result.return_std:.1f} "
-          f"over {result.episodes} episodes" + (f", normalised score {score:.1f}" if score is not None else ""))
+    print(f"{options.task} {options.policy}: return {result.return_mean:.1f} +- "
+          f"{result.return_std:.1f} over {result.episodes} episodes"
+          + (f", normalised score {score:.1f}" if score is not None else ""))
     metrics = result.metrics or {}
     width = max(map(len, metrics), default=0)
     for name, value in metrics.items():
@@ -450,16 +381,16 @@ def cmd_demo(args: argparse.Namespace) -> None:
     import time
 
     from reprdice.paths import runs_dir
-    from reprdice.training import RunConfig
+    from reprdice.training.options import ImitateOptions
 
-    task = args.task or "hopper"
-    out = args.out or str(runs_dir() / f"demo-{task}-{time.strftime('%Y%m%d-%H%M%S')}")
-    print(f"reprdice demo: behaviour cloning on 1 expert trajectory of {task}, "
+    out = args.out or str(runs_dir() / f"demo-{args.task}-{time.strftime('%Y%m%d-%H%M%S')}")
+    print(f"reprdice demo: behaviour cloning on 1 expert trajectory of {args.task}, "
           f"{args.steps} updates -> {out}")
-    config = RunConfig(algo="bc", task=task, out=out, expert_episodes=1, steps=args.steps,
-                       seed=0, eval_every=0, log_every=min(500, args.steps),
-                       checkpoint_every=max(min(500, args.steps), 500 * (args.steps // 500)) or 500)
-    summary = _run_training(config)
+    log_every = min(500, args.steps)
+    options = ImitateOptions(algo="bc", task=args.task, expert_episodes=1, steps=args.steps,
+                             seed=0, eval_every=0, log_every=log_every,
+                             checkpoint_every=max(log_every, 500 * (args.steps // 500)))
+    summary = _train(options, out)
     print(f"normalised score {summary['normalized_score']:.1f} "
           f"(return {summary['return_mean']:.1f} +- {summary['return_std']:.1f}; "
           f"100 = the shipped expert, 0 = uniform random)")

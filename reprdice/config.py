@@ -81,6 +81,8 @@ def option(default: Any = _MISSING, *, default_factory: Any = _MISSING,
     """A dataclass field with its bounds and choices; its help is the docstring under it."""
     if path is not None and path not in PATH_KINDS:
         raise ValueError(f"path kind {path!r} is not one of {PATH_KINDS}")
+    if isinstance(choices, tuple) and default is not _MISSING and default not in choices:
+        raise ValueError(f"default {default!r} is not one of {choices}")
     constraint = Constraint(ge=ge, gt=gt, le=le, lt=lt, choices=choices, min_items=min_items,
                             item_ge=item_ge, path=path, flag=flag, server_set=server_set)
     return dataclasses.field(default=default, default_factory=default_factory,
@@ -143,9 +145,20 @@ def _arms(annotation: Any) -> tuple[Any, ...]:
 
 
 def _type_text(annotation: Any) -> str:
-    if isinstance(annotation, type) and not typing.get_args(annotation):
-        return annotation.__name__
-    return re.sub(r"\btyping\.", "", str(annotation)).replace("NoneType", "None")
+    """``int``, ``float | None``, ``tuple[int, ...]``; a Literal reads as the type of its
+    values (its choices are listed apart)."""
+    if annotation is type(None):
+        return "None"
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return " | ".join(_type_text(arm) for arm in typing.get_args(annotation))
+    if origin is Literal:
+        return type(typing.get_args(annotation)[0]).__name__
+    if origin is not None:
+        args = ", ".join("..." if arg is Ellipsis else _type_text(arg)
+                         for arg in typing.get_args(annotation))
+        return f"{origin.__name__}[{args}]"
+    return getattr(annotation, "__name__", str(annotation))
 
 
 def _jsonable(value: Any) -> Any:
@@ -347,3 +360,13 @@ def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, str]:
             raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
         values[key.strip()] = value.strip()
     return values
+
+
+@dataclass(frozen=True)
+class Config:
+    """Base of the frozen config dataclasses: building one checks every field against its
+    declaration. A subclass with rules between fields adds them to ``__post_init__`` after
+    calling this one."""
+
+    def __post_init__(self) -> None:
+        check_options(self)

@@ -53,21 +53,72 @@ def tiny_expert_dataset(tmp_path_factory) -> Path:
     return path
 
 
-@pytest.fixture
-def app_settings(tmp_path: Path):
+# The user and token every app test authenticates as (TestClient's requests carry Host
+# "testserver", which the test settings allow).
+TEST_USER = "tester"
+TEST_TOKEN = "test-token-0123456789abcdef"
+AUTH_HEADERS = {"Authorization": f"Bearer {TEST_TOKEN}"}
+
+
+def server_settings(tmp_path: Path, **overrides):
+    """Server settings for a test: its own runs dir, the test user's token, no inspector."""
     from app.settings import Settings
 
-    return Settings(runs_dir=tmp_path / "runs", workers=2, viewer_enabled=False,
-                    poll_interval_s=0.05)
+    values = {"runs_dir": tmp_path / "runs", "workers": 2, "viewer_enabled": False,
+              "poll_interval_s": 0.05, "tokens": [f"{TEST_USER}:{TEST_TOKEN}"],
+              "allowed_hosts": ["testserver"], **overrides}
+    return Settings(**values)
+
+
+def authenticated_client(app):
+    """A TestClient of ``app`` that sends the test user's token with every request
+    (enter it with ``with`` to run the app's lifespan)."""
+    from fastapi.testclient import TestClient
+
+    return TestClient(app, headers=AUTH_HEADERS)
+
+
+class HeldExecutor:
+    """An executor that starts nothing: every job it is given stays running until
+    cancelled (tests of the API that need no training)."""
+
+    name = "held"
+
+    def __init__(self) -> None:
+        self.running: set[str] = set()
+        self.cancelled: set[str] = set()
+
+    def start(self, spec) -> str:
+        handle = f"held-{spec.job_id}"
+        self.running.add(handle)
+        return handle
+
+    def poll(self, handle: str) -> int | None:
+        return None if handle in self.running else -15
+
+    def failure(self, handle: str) -> str | None:
+        return None
+
+    def cancel(self, handle: str) -> None:
+        self.running.discard(handle)
+        self.cancelled.add(handle)
+
+    def shutdown(self) -> None:
+        self.running.clear()
+
+
+@pytest.fixture
+def app_settings(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory):
+    # The session's shared datasets live under pytest's base temporary directory: a data
+    # root, as a lab's shared data directory would be.
+    return server_settings(tmp_path, data_roots=[tmp_path_factory.getbasetemp()])
 
 
 @pytest.fixture
 def client(app_settings) -> Iterator:
-    from fastapi.testclient import TestClient
-
     from app.main import create_app
 
-    with TestClient(create_app(app_settings)) as test_client:
+    with authenticated_client(create_app(app_settings)) as test_client:
         yield test_client
 
 

@@ -2,24 +2,50 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+
+from app.settings import NAME_LENGTH_CEILING, TAG_LENGTH_CEILING, TAGS_CEILING
+
+# Ids are 64-bit integers in every database this runs on; anything larger is a 422, not
+# an overflow deep inside a query.
+MAX_ID = 2**63 - 1
+JobId = Annotated[int, Field(ge=1, le=MAX_ID)]
+# Text that reaches the database or the file system: PostgreSQL refuses NUL in text, and
+# no path holds one.
+NO_NUL = r"^[^\x00]*$"
+Tag = Annotated[str, Field(min_length=1, max_length=TAG_LENGTH_CEILING, pattern=NO_NUL)]
+Tags = Annotated[list[Tag], Field(max_length=TAGS_CEILING, description=(
+    "at most max_tags tags (default 32) of at most max_tag_length characters (default 64)"))]
+
+
+class ErrorOut(BaseModel):
+    """Every refusal but a 422: 400, 401, 403, 404, 409, 413, 429."""
+
+    detail: str
+
+
+# Routes that take a JSON body answer 400 to a body that is not text at all (bytes that
+# are no UTF-8); a body that is text but not JSON is a 422.
+BAD_BODY = {400: {"model": ErrorOut, "description": "the body is not UTF-8 text"}}
 
 
 class JobCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    kind: str = Field(description="collect, pretrain, imitate or evaluate")
+    kind: str = Field(max_length=32, pattern=NO_NUL,
+                      description="collect, pretrain, imitate or evaluate")
     config: dict[str, Any] = Field(default_factory=dict,
-                                   description="options of the matching reprdice command")
-    name: str = Field(default="", max_length=200)
-    tags: list[str] = Field(default_factory=list)
-    after_id: int | None = Field(default=None,
-                                 description="start only once this job has succeeded")
-    parent_id: int | None = Field(default=None,
-                                  description="the run an evaluate job looks at")
+                                   description="options of the matching reprdice command "
+                                               "(at most max_config_bytes as JSON)")
+    name: str = Field(default="", max_length=NAME_LENGTH_CEILING, pattern=NO_NUL,
+                      description="at most max_name_length characters (default 200)")
+    tags: Tags = Field(default_factory=list)
+    after_id: JobId | None = Field(default=None,
+                                   description="start only once this job has succeeded")
+    parent_id: JobId | None = Field(default=None,
+                                    description="the run an evaluate job looks at")
 
 
 class JobCreated(BaseModel):
@@ -45,14 +71,16 @@ class JobOut(BaseModel):
     executor: str
     attempts: int
     exit_code: int | None
-    error: str | None
+    error: str | None = Field(description="why it failed; in the jobs list only its first "
+                                          "1,000 characters")
     progress_step: int | None
     total_steps: int | None
     result: dict[str, Any] | None
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-    updated_at: datetime
+    launched_by: str | None = Field(description="the user whose token submitted it")
+    created_at: AwareDatetime
+    started_at: AwareDatetime | None
+    finished_at: AwareDatetime | None
+    updated_at: AwareDatetime
 
 
 class JobList(BaseModel):
@@ -61,7 +89,7 @@ class JobList(BaseModel):
 
 
 class TagsUpdate(BaseModel):
-    tags: list[str]
+    tags: Tags
 
 
 class LogTail(BaseModel):
@@ -90,7 +118,8 @@ class MetricKeysOut(BaseModel):
 class MetricPoints(BaseModel):
     """Points of one job: ``{key: [[step, value], ...]}``."""
 
-    points: dict[str, list[tuple[int, float]]]
+    points: dict[Annotated[str, Field(min_length=1, max_length=200, pattern=NO_NUL)],
+                 list[tuple[Annotated[int, Field(ge=-MAX_ID - 1, le=MAX_ID)], float]]]
 
 
 class IngestOut(BaseModel):
@@ -138,7 +167,7 @@ class RepresentationOut(BaseModel):
     name: str
     job_id: int | None
     task: str | None
-    created_at: datetime | None
+    created_at: AwareDatetime | None
     files: list[str]
 
 
@@ -192,6 +221,16 @@ class HealthOut(BaseModel):
     viewer_port: int | None
 
 
+class SessionLogin(BaseModel):
+    token: str = Field(min_length=1, max_length=1000)
+
+
+class SessionOut(BaseModel):
+    user: str = Field(description="the user the request's token stands for")
+    can_write: bool = Field(description="false for a read-only token")
+    auth: bool = Field(description="false where the server runs without tokens (loopback)")
+
+
 class JobEvent(BaseModel):
     """One server-sent event: a job that changed."""
 
@@ -199,17 +238,21 @@ class JobEvent(BaseModel):
     status: str
     progress_step: int | None
     total_steps: int | None
-    updated_at: datetime
+    updated_at: AwareDatetime
 
 
 class ViewerLoad(BaseModel):
-    job_id: int
-    rollout: str | None = Field(default=None, description="rollout artifact path; default: "
-                                                          "the newest of the job")
+    job_id: JobId
+    rollout: str | None = Field(default=None, max_length=1000, pattern=NO_NUL,
+                                description="rollout artifact path; default: the newest of "
+                                            "the job")
 
 
 class ViewerOut(BaseModel):
-    port: int | None
+    port: int | None = Field(description="the inspector's loopback port (not reachable from "
+                                         "a browser on another machine: use url)")
+    url: str | None = Field(default=None, description="where the browser opens the "
+                                                      "inspector, through this server")
     loaded: str | None
     frames: int | None = None
     points: int | None = None

@@ -42,7 +42,10 @@ def list_datasets(settings: Settings) -> list[dict[str, Any]]:
 
 def dataset_detail(settings: Settings, path: str) -> dict[str, Any]:
     """Statistics of one dataset under the datasets directory (other paths are refused)."""
-    wanted = Path(path).resolve()
+    try:
+        wanted = Path(path).resolve()
+    except (OSError, ValueError):  # not a path at all (a NUL byte, a loop of links)
+        raise FileNotFoundError(path) from None
     for candidate in dataset_paths(settings):
         if candidate.resolve() == wanted:
             info = _describe(candidate)

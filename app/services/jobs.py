@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Text, cast, func, or_, select
 from sqlalchemy.orm import Session
 
-from app.jobs.kinds import ConfigError, describe, validate_config
+from app.jobs.kinds import ConfigError, outputs_of, table_columns, validate_config
 from app.jobs.scheduler import log_path
 from app.settings import Settings
 from app.storage.models import Job, JobStatus
@@ -33,12 +34,16 @@ def get_job(session: Session, job_id: int) -> Job:
 def create_job(session: Session, *, settings: Settings, kind: str, config: dict[str, Any],
                name: str = "", tags: list[str] | None = None, after_id: int | None = None,
                parent_id: int | None = None) -> Job:
-    normalised = validate_config(kind, config)
+    linked = {}
     for field, other in (("after_id", after_id), ("parent_id", parent_id)):
-        if other is not None and session.get(Job, other) is None:
-            raise ConfigError([{"loc": [field], "msg": f"job {other} not found",
-                                "type": "value_error"}])
-    columns = describe(kind, normalised)
+        if other is not None:
+            linked[field] = session.get(Job, other)
+            if linked[field] is None:
+                raise ConfigError([{"loc": [field], "msg": f"job {other} not found",
+                                    "type": "value_error"}])
+    normalised = validate_config(kind, config, roots=settings.allowed_roots(),
+                                 pending=_written_by(linked.get("after_id"), settings))
+    columns = table_columns(kind, normalised)
     job = Job(kind=kind, config=normalised, name=name or _default_name(kind, normalised),
               tags=list(tags or []), after_id=after_id, parent_id=parent_id,
               status=JobStatus.QUEUED, attempts=0, cancel_requested=False, run_dir="",
@@ -49,6 +54,16 @@ def create_job(session: Session, *, settings: Settings, kind: str, config: dict[
     session.flush()  # assigns the id the directory is named after
     job.run_dir = str(settings.job_dir(job.id).resolve())
     return job
+
+
+def _written_by(after: Job | None, settings: Settings) -> Callable[[Path], bool]:
+    """Whether a path that does not exist yet is one the job ``after`` will write (a config
+    may name the output of the job it waits for)."""
+    if after is None:
+        return lambda path: False
+    outputs = [output.resolve() for output in
+               outputs_of(after.kind, after.config, settings.job_dir(after.id))]
+    return lambda path: any(path == output or path.is_relative_to(output) for output in outputs)
 
 
 def _default_name(kind: str, config: dict[str, Any]) -> str:

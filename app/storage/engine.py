@@ -86,6 +86,22 @@ def migrate(engine: Engine) -> None:
     from alembic import command
 
     config = _alembic_config(engine)
-    with engine.begin() as connection:
-        config.attributes["connection"] = connection
-        command.upgrade(config, "head")
+    sqlite = engine.dialect.name == "sqlite"
+    with engine.connect() as connection:
+        if sqlite:
+            # A revision that rebuilds a table (SQLite has no ALTER COLUMN) drops the old
+            # one; with foreign keys on, that would cascade into the rows referring to it.
+            # The pragma only takes effect outside a transaction, so it comes first.
+            connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            connection.commit()
+        with connection.begin():
+            config.attributes["connection"] = connection
+            command.upgrade(config, "head")
+        if sqlite:
+            broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+            if broken:
+                raise RuntimeError(f"the migrated database has rows whose references point "
+                                   f"nowhere: {broken[:5]}")
+    # The connection above had foreign keys off: the pool's connections are opened afresh,
+    # with the pragmas of _sqlite_pragmas.
+    engine.dispose()

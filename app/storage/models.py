@@ -15,9 +15,10 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any
 
-from sqlalchemy import (JSON, Boolean, DateTime, ForeignKey, Index, Integer, LargeBinary,
-                        String, Text)
+from sqlalchemy import (JSON, Boolean, DateTime, Dialect, ForeignKey, Index, Integer,
+                        LargeBinary, String, Text)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
 
 # 1024 points a chunk: a flush rewrites the open chunk of each key, so smaller chunks write
 # less per flush, while a row still carries over a thousand points.
@@ -27,6 +28,30 @@ ENVELOPE_BUCKET = 32
 
 def utcnow() -> datetime:
     return datetime.now(timezone.utc)
+
+
+class UTCDateTime(TypeDecorator):
+    """A timestamp stored in UTC and always read back timezone-aware. PostgreSQL keeps the
+    zone itself; SQLite keeps none, so its values (all written in UTC) come back naive and
+    get UTC attached here, rows written before this type included."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            value = value.replace(tzinfo=timezone.utc)
+        return value.astimezone(timezone.utc)
+
+    def process_result_value(self, value: datetime | None,
+                             dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=timezone.utc)
+        return value.astimezone(timezone.utc)
 
 
 class Base(DeclarativeBase):
@@ -72,16 +97,21 @@ class Job(Base):
     progress_step: Mapped[int | None] = mapped_column(Integer)
     total_steps: Mapped[int | None] = mapped_column(Integer)
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)
-    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
-    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
-    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
-    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow,
-                                                 onupdate=utcnow)
+    launched_by: Mapped[str | None] = mapped_column(String(64))
+    """The user whose token submitted the job (None: before users were recorded)."""
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 
     __table_args__ = (
         Index("ix_jobs_status", "status"),
         Index("ix_jobs_kind", "kind"),
         Index("ix_jobs_updated_at", "updated_at"),
+        # A deleted job's id never goes to a later job: after_id and parent_id links, and
+        # anything outside that names a run by id, keep meaning the run they meant.
+        # (PostgreSQL's sequences never hand an id out twice anyway.)
+        {"sqlite_autoincrement": True},
     )
 
 

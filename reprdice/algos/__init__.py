@@ -6,14 +6,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from reprdice.algos.base import (ConfigField, ImitationData, Learner, config_from_dict,
-                                 describe_config)
+from reprdice.algos.base import ImitationData, Learner
 from reprdice.algos.bc import BC, BCConfig
 from reprdice.algos.demodice import DemoDICE, DemoDICEConfig
 from reprdice.algos.dwbc import DWBC, DWBCConfig
 from reprdice.algos.repr_valuedice import ReprValueDICE, ReprValueDICEConfig
 from reprdice.algos.representation import RepresentationConfig
 from reprdice.algos.valuedice import ValueDICE, ValueDICEConfig
+from reprdice.config import OptionSpec, describe, from_dict
 
 
 @dataclass(frozen=True)
@@ -26,8 +26,7 @@ class AlgorithmEntry:
     uses_representation: bool = False
     """Whether the learner works on a pre-trained dynamics representation: ``build`` then
     takes ``representation=`` (a :class:`~reprdice.algos.representation_artifact.Representation`),
-    and ``config_cls`` has a ``representation_config`` property, the config the training
-    loop pre-trains one with when a run names none."""
+    which the training loop loads, or pre-trains when a run names none."""
 
 
 ALGORITHMS: dict[str, AlgorithmEntry] = {
@@ -53,20 +52,20 @@ def get_algorithm(name: str) -> AlgorithmEntry:
 
 
 def make_config(name: str, overrides: dict[str, Any] | None = None) -> Any:
-    return config_from_dict(get_algorithm(name).config_cls, overrides or {})
+    return from_dict(get_algorithm(name).config_cls, overrides or {})
 
 
 REPRESENTATION = "representation"
 """The name :func:`config_fields` gives the pre-training config (``reprdice pretrain --set``)."""
 
 
-def config_fields(name: str) -> list[ConfigField]:
+def config_fields(name: str) -> tuple[OptionSpec, ...]:
     """The fields ``--set FIELD=VALUE`` takes, with type, default, doc and choices: of the
     algorithm ``name``'s config, or of pre-training's for ``"representation"``."""
     if name == REPRESENTATION:
-        return describe_config(RepresentationConfig)
+        return describe(RepresentationConfig)
     try:
-        return describe_config(get_algorithm(name).config_cls)
+        return describe(get_algorithm(name).config_cls)
     except ValueError:
         raise ValueError(f"unknown algorithm {name!r}; choose from "
                          f"{', '.join([*ALGORITHMS, REPRESENTATION])}") from None
@@ -86,5 +85,5 @@ def catalogue(name: str | None = None) -> list[dict[str, Any]]:
     return [{**e, "fields": [f.to_dict() for f in config_fields(e["name"])]} for e in chosen]
 
 
-__all__ = ["ALGORITHMS", "REPRESENTATION", "AlgorithmEntry", "ConfigField", "ImitationData",
+__all__ = ["ALGORITHMS", "REPRESENTATION", "AlgorithmEntry", "OptionSpec", "ImitationData",
            "Learner", "catalogue", "config_fields", "get_algorithm", "make_config"]

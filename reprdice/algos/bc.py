@@ -20,20 +20,21 @@ import torch
 from reprdice.algos.base import ImitationData, seeded
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import TanhGaussianActor, orthogonal_regularization
+from reprdice.config import Config, option
 from reprdice.policies import ActorPolicy
 
 
 @dataclass(frozen=True)
-class BCConfig:
-    hidden: tuple[int, ...] = (256, 256)
+class BCConfig(Config):
+    hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
     """Hidden layer widths of the actor."""
-    lr: float = 1e-3
+    lr: float = option(1e-3, gt=0.0)
     """Adam learning rate of the actor."""
-    orthogonal_reg: float = 1e-4
+    orthogonal_reg: float = option(1e-4, ge=0.0)
     """Weight of the orthogonal regulariser on the actor's weights."""
-    batch_size: int = 256
+    batch_size: int = option(256, ge=1, le=65_536)
     """Expert transitions per update."""
-    weight_decay: float = 0.0
+    weight_decay: float = option(0.0, ge=0.0)
     """L2 weight decay of Adam (added to the gradient), the regularised BC of Li et al.,
     "Rethinking ValueDice" (2022); 0 keeps the plain BC of the ValueDICE paper."""
 

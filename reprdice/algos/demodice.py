@@ -44,26 +44,27 @@ from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import gradient_penalty, interpolate, log_mean_exp
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import TanhGaussianActor, mlp
+from reprdice.config import Config, option
 from reprdice.policies import ActorPolicy
 
 
 @dataclass(frozen=True)
-class DemoDICEConfig:
-    gamma: float = 0.99
+class DemoDICEConfig(Config):
+    gamma: float = option(0.99, gt=0.0, lt=1.0)
     """Discount."""
-    alpha: float = 0.05
+    alpha: float = option(0.05, gt=0.0)
     """Weight of the KL regulariser towards the union data (non_expert_regularization - 1)."""
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
     """Hidden widths of the discriminator, nu and the actor."""
-    critic_lr: float = 3e-4
+    critic_lr: float = option(3e-4, gt=0.0)
     """Adam learning rate of the discriminator and nu."""
-    actor_lr: float = 3e-5
+    actor_lr: float = option(3e-5, gt=0.0)
     """Adam learning rate of the actor."""
-    discriminator_penalty: float = 10.0
+    discriminator_penalty: float = option(10.0, ge=0.0)
     """Gradient-penalty weight on the discriminator."""
-    nu_penalty: float = 1e-4
+    nu_penalty: float = option(1e-4, ge=0.0)
     """Gradient-penalty weight on nu."""
-    batch_size: int = 256
+    batch_size: int = option(256, ge=1, le=65_536)
     """Expert and union transitions per update (each)."""
 
 

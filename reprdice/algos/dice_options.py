@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from reprdice.config import check_options, option
+from reprdice.config import Config, option
 from reprdice.nets import PRECISIONS
 
 INITIAL_STATES = ("states", "next_states", "starts", "telescoped")
@@ -17,7 +17,7 @@ UPDATE_ORDERS = ("simultaneous", "alternating")
 
 
 @dataclass(frozen=True)
-class DICEOptions:
+class DICEOptions(Config):
     """The options ValueDICE's and ReprValueDICE's configs share: the discount, the actor and
     its step, the gradient penalty, and how an update samples and steps. Each learner's
     config adds its own critic's fields."""
@@ -64,6 +64,3 @@ class DICEOptions:
     bc_weight: float = option(0.0, ge=0.0)
     """0: the papers' actor objective. w > 0 adds w times the squared error of the actor's
     deterministic action on the expert batch to the actor's loss."""
-
-    def __post_init__(self) -> None:
-        check_options(self)

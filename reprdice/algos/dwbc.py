@@ -40,28 +40,29 @@ import torch
 from reprdice.algos.base import ImitationData, adam, seeded
 from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import TanhGaussianActor, mlp
+from reprdice.config import Config, option
 from reprdice.policies import ActorPolicy
 
 
 @dataclass(frozen=True)
-class DWBCConfig:
-    alpha: float = 7.5
+class DWBCConfig(Config):
+    alpha: float = option(7.5, ge=0.0)
     """Weight of plain behaviour cloning on the expert data."""
-    eta: float = 0.5
+    eta: float = option(0.5, gt=0.0, lt=1.0)
     """Class prior of expert-like pairs in the PU discriminator loss."""
     pu_learning: bool = True
     """Positive-unlabelled discriminator loss (the paper's); False: plain classifier."""
-    d_clip: float = 0.1
+    d_clip: float = option(0.1, gt=0.0, lt=0.5)
     """d is clipped to [d_clip, 1 - d_clip]."""
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
     """Hidden widths of the actor and the discriminator."""
-    actor_lr: float = 1e-4
+    actor_lr: float = option(1e-4, gt=0.0)
     """Adam learning rate of the actor."""
-    actor_weight_decay: float = 1e-3
+    actor_weight_decay: float = option(1e-3, ge=0.0)
     """Adam (L2) weight decay of the actor."""
-    discriminator_lr: float = 1e-4
+    discriminator_lr: float = option(1e-4, gt=0.0)
     """Adam learning rate of the discriminator."""
-    batch_size: int = 256
+    batch_size: int = option(256, ge=1, le=65_536)
     """Expert and auxiliary transitions per update (each)."""
 
 

@@ -41,23 +41,23 @@ Deviations from the paper and the authors' code:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
-from reprdice.algos.base import ImitationData, adam, choice_field, seeded, torch_generator
+from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (action_anchor, dice_objective, gradient_norm_penalty,
                                  input_gradient, interpolate, relu_mlp_input_gradient)
 from reprdice.algos.dice_options import DICEOptions
 from reprdice.algos.feature_tables import FeatureTables
 from reprdice.algos.minmax import MinMaxUpdate
-from reprdice.algos.representation import NEGATIVE_SOURCES, RepresentationConfig
 from reprdice.algos.representation_artifact import Representation
 from reprdice.algos.valuedice import q_network
+from reprdice.config import OptionError, option
 from reprdice.data import Batch, Normalizer, TransitionSampler
-from reprdice.nets import PRECISIONS, autocast, make_actor, orthogonal_regularization
+from reprdice.nets import autocast, make_actor, orthogonal_regularization
 
 NORMALIZERS = ("representation", "expert")
 
@@ -65,56 +65,29 @@ NORMALIZERS = ("representation", "expert")
 @dataclass(frozen=True)
 class ReprValueDICEConfig(DICEOptions):
     """ReprValueDICE's options: the shared DICE ones
-    (:class:`reprdice.algos.dice_options.DICEOptions`), its critic's, and those of the
-    representation's pre-training when a run pre-trains it (:attr:`representation_config`)."""
+    (:class:`reprdice.algos.dice_options.DICEOptions`) and its critic's. The representation
+    it imitates on is pre-trained apart (``reprdice pretrain``, or the run's own
+    pre-training with the run's ``representation_config``)."""
 
-    f_hidden: tuple[int, ...] = field(default=(256, 256), metadata={"may_be_empty": True})
+    f_hidden: tuple[int, ...] = option((256, 256), min_items=0, item_ge=1)
     """Hidden layer widths of f_xi, the free part of Q. Empty, (), leaves it out:
     Q = phi(s,a)^T omega - log(mu(s)^T theta + 1 - gamma), all of its action dependence in
     the representation's span."""
-    dual_lr: float = 1e-3
+    dual_lr: float = option(1e-3, gt=0.0)
     """Adam learning rate of omega, theta and xi."""
     penalize_features: bool = True
     """Gradient penalty on f_xi + phi^T omega (the whole learnable (s, a) part of Q); False
     penalises f_xi alone, as the authors' code does."""
-    normalizer: str = choice_field("expert", NORMALIZERS)
+    normalizer: str = option("expert", choices=NORMALIZERS)
     """Statistics the actor and f_xi normalise states with: the expert data's (ValueDICE's
     and BC's) or the representation's (all its pre-training data); phi and mu compute the
-    same features either way (:meth:`Representation.rebased`)."""
-    repr_feature_dim: int = 1024
-    """Pre-training: k, the dimension of phi(s,a) and mu(s')."""
-    repr_hidden: tuple[int, ...] = (256, 256)
-    """Pre-training: hidden widths of phi and mu."""
-    repr_steps: int = 20_000
-    """Pre-training: updates."""
-    repr_lr: float = 3e-4
-    """Pre-training: learning rate."""
-    repr_log_reg: float = 1.0
-    """Pre-training: lambda of the log regulariser."""
-    repr_negatives: str = choice_field("expert", NEGATIVE_SOURCES)
-    """Pre-training: negatives from expert states or all states."""
-    repr_batch_size: int = 256
-    """Pre-training: batch size."""
-    repr_precision: str = choice_field("float32", PRECISIONS)
-    """Pre-training: float32 or bfloat16 matrix products."""
+    same features either way."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.normalizer not in NORMALIZERS:
-            raise ValueError(f"normalizer must be one of {', '.join(NORMALIZERS)}, "
-                             f"got {self.normalizer!r}")
         if not self.f_hidden and not self.penalize_features:
-            raise ValueError("f_hidden=() leaves only phi^T omega to penalise: "
-                             "penalize_features must be True")
-        self.representation_config  # checks the pre-training fields now, not when it runs
-
-    @property
-    def representation_config(self) -> RepresentationConfig:
-        """The config a run pre-trains its representation with when it is given none: the
-        ``repr_*`` fields without their prefix."""
-        names = {f.name for f in fields(RepresentationConfig)}
-        return RepresentationConfig(**{f.name[5:]: getattr(self, f.name) for f in fields(self)
-                                       if f.name.startswith("repr_") and f.name[5:] in names})
+            raise OptionError("penalize_features", "f_hidden=() leaves only phi^T omega to "
+                                                   "penalise: penalize_features must be True")
 
 
 def log_argument(mu: torch.Tensor, theta_raw: torch.Tensor, gamma: float) -> torch.Tensor:

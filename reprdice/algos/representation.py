@@ -47,11 +47,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from reprdice.algos.base import ImitationData, adam, choice_field, seeded, torch_generator
+from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
+from reprdice.config import Config, option
 from reprdice.data import Normalizer, Transitions, TransitionSampler
 from reprdice.evaluation.ranking import (action_ranking_accuracy, ranking_accuracy,
                                          ranking_actions)
-from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast, check_precision
+from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast
 
 NEGATIVE_SOURCES = ("expert", "all")
 EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
@@ -60,43 +61,33 @@ EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
 
 
 @dataclass(frozen=True)
-class RepresentationConfig:
-    feature_dim: int = 1024
+class RepresentationConfig(Config):
+    feature_dim: int = option(1024, ge=1, le=65_536)
     """k, the dimension of phi(s,a) and mu(s')."""
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
     """Hidden layer widths of the phi and mu networks."""
-    lr: float = 3e-4
+    lr: float = option(3e-4, gt=0.0)
     """Adam learning rate of phi and mu."""
-    batch_size: int = 256
-    """Transitions (and negatives) per update."""
-    log_reg: float = 1.0
+    batch_size: int = option(256, ge=2, le=65_536)
+    """Transitions (and negatives) per update; at least 2, as the negatives are the other
+    rows."""
+    log_reg: float = option(1.0, ge=0.0)
     """lambda, weight of the log-mean regulariser."""
-    log_floor: float = 1e-6
+    log_floor: float = option(1e-6, gt=0.0)
     """Floor of the mean over negatives before its log (guards log 0 only)."""
-    negatives: str = choice_field("expert", NEGATIVE_SOURCES)
+    negatives: str = option("expert", choices=NEGATIVE_SOURCES)
     """Noise distribution p_n of the negatives: expert states (the paper's) or all states
     (bounded where auxiliary next states lie off the expert states' support)."""
     in_batch_negatives: bool = True
     """Use the batch's own next states as negatives where they are draws from p_n."""
-    steps: int = 50_000
-    """Gradient updates."""
-    holdout_fraction: float = 0.05
+    steps: int = option(50_000, ge=0, le=10**9)
+    """Gradient updates (0: the untrained phi, mu, an ablation's control)."""
+    holdout_fraction: float = option(0.05, gt=0.0, lt=1.0)
     """Fraction of transitions held out for the diagnostics."""
-    ranking_states: int = 256
+    ranking_states: int = option(256, ge=1, le=65_536)
     """Random states each held-out transition is ranked against."""
-    precision: str = choice_field("float32", PRECISIONS)
+    precision: str = option("float32", choices=PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
-
-    def __post_init__(self) -> None:
-        check_precision(self.precision)
-        if self.batch_size < 2:
-            raise ValueError("batch_size must be at least 2 (negatives are the other rows)")
-        if self.steps < 0:
-            raise ValueError(f"steps must be at least 0 (0: untrained phi, mu, a control), "
-                             f"got {self.steps}")
-        if self.negatives not in NEGATIVE_SOURCES:
-            raise ValueError(f"negatives must be one of {', '.join(NEGATIVE_SOURCES)}, "
-                             f"got {self.negatives!r}")
 
 
 def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,

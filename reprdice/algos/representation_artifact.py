@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from reprdice.algos.base import config_from_dict
 from reprdice.algos.representation import RepresentationConfig
+from reprdice.config import from_dict
 from reprdice.data import Normalizer
 from reprdice.data.io import atomic_write
 from reprdice.nets import DynamicsRepresentation
@@ -87,7 +87,7 @@ class Representation:
         for parameter in nets.parameters():
             parameter.requires_grad_(False)
         return cls(nets.to(device).eval(), Normalizer.from_state_dict(state["normalizer"]),
-                   config_from_dict(RepresentationConfig, state["config"]),
+                   from_dict(RepresentationConfig, state["config"]),
                    state.get("provenance", {}), state.get("diagnostics", {}))
 
     def save(self, directory: str | Path) -> Path:

@@ -59,7 +59,16 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
 
 
 def save_dataset(dataset: EpisodeDataset, path: str | os.PathLike) -> Path:
-    """Write ``dataset`` to ``path`` (``.npz``) atomically; the bytes depend only on the data."""
+    """Write ``dataset`` to ``path`` (``.npz``) atomically; the bytes depend only on the data.
+    A path that names a directory, or lies under a file, is a :class:`DatasetError`."""
+    path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path} is a directory; name the dataset file to write")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise DatasetError(f"cannot write {path}: {parent} is a file, not a directory")
+            break
     dataset.validate()
     meta = dict(dataset.metadata)
     meta["format_version"] = FORMAT_VERSION

@@ -28,19 +28,22 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from reprdice.algos import get_algorithm, make_config
+from reprdice.algos import get_algorithm
+from reprdice.algos.representation import RepresentationConfig
 from reprdice.algos.base import ImitationData, Learner, load_imitation_data
 from reprdice.algos.representation_artifact import Representation
+from reprdice.config import to_dict
 from reprdice.data.io import atomic_write
 from reprdice.evaluation.protocol import action_error, evaluate
 from reprdice.nets import default_device, flush_denormals
+from reprdice.training.options import ImitateOptions
 from reprdice.training.pretraining import load_representation, pretrain, pretrain_into
 from reprdice.training.sinks import JsonlSink, MetricSink, MultiSink
 
@@ -52,67 +55,6 @@ class RunError(ValueError):
     """A run that cannot start as asked (bad option, clashing run directory)."""
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    """One imitation run; field names are the CLI's option names."""
-
-    algo: str
-    """Algorithm name (bc, valuedice, reprdice, demodice, dwbc)."""
-    task: str
-    """Registered task name."""
-    out: str
-    """Run directory."""
-    expert_episodes: int = 1
-    """Number of expert trajectories to imitate (the first ones of the expert dataset)."""
-    steps: int = 100_000
-    """Gradient updates."""
-    seed: int = 0
-    """Seed of initialisation, sampling and evaluation."""
-    expert_dataset: str | None = None
-    """Expert dataset file; default: the shipped expert data of the task."""
-    aux_datasets: tuple[str, ...] = ()
-    """Auxiliary (non-expert) dataset files."""
-    representation: str | None = None
-    """Pretrained representation directory to reuse (algorithms that use one)."""
-    eval_every: int = 10_000
-    """Updates between evaluations (0: evaluate at the end only)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation."""
-    log_every: int = 1_000
-    """Updates between metric records."""
-    checkpoint_every: int = 10_000
-    """Updates between checkpoints (a multiple of log_every)."""
-    device: str = "auto"
-    """auto (CUDA when present), cpu or cuda."""
-    algo_config: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the algorithm's config fields."""
-    env_options: dict[str, Any] = field(default_factory=dict)
-    """Options of the task's environment for evaluation and default data (the Go2's
-    ``dynamics``)."""
-
-    def validate(self) -> None:
-        entry = get_algorithm(self.algo)
-        if self.representation is not None and not entry.uses_representation:
-            raise RunError(f"algorithm {self.algo} does not use a pre-trained representation; "
-                           f"drop --representation")
-        from reprdice import envs
-        envs.get_spec(self.task)
-        for name in ("steps", "expert_episodes", "log_every", "eval_episodes"):
-            if getattr(self, name) < 1:
-                raise RunError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.eval_every < 0:
-            raise RunError("eval_every must be >= 0")
-        if self.checkpoint_every < 1 or self.checkpoint_every % self.log_every:
-            raise RunError(f"checkpoint_every ({self.checkpoint_every}) must be a positive "
-                           f"multiple of log_every ({self.log_every})")
-        make_config(self.algo, self.algo_config)
-
-    def to_json(self) -> dict[str, Any]:
-        values = asdict(self)
-        values["aux_datasets"] = list(self.aux_datasets)
-        return values
-
-
 def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return default_device()
@@ -121,7 +63,7 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def load_run_data(config: RunConfig, progress: bool = False) -> ImitationData:
+def load_run_data(config: ImitateOptions, progress: bool = False) -> ImitationData:
     """The expert (and auxiliary) data ``config`` imitates, with its provenance."""
     data = load_imitation_data(config.task, config.expert_episodes, config.expert_dataset,
                                tuple(config.aux_datasets), progress=progress,
@@ -133,11 +75,13 @@ def load_run_data(config: RunConfig, progress: bool = False) -> ImitationData:
 
 def build_learner(algo: str, data: ImitationData, algo_config: Any, seed: int,
                   device: torch.device | str,
-                  representation: str | Path | Representation | None = None) -> Learner:
+                  representation: str | Path | Representation | None = None,
+                  representation_config: RepresentationConfig | None = None) -> Learner:
     """The learner of ``algo`` on ``data``. An algorithm that works on a representation gets
     ``representation`` (an artifact directory or a loaded one); without one it gets a fresh
-    pre-training of its config's ``representation_config`` on ``data``, in memory (no
-    checkpoints: :func:`train` pre-trains into the run directory instead)."""
+    pre-training of ``representation_config`` (default: the representation's defaults) on
+    ``data``, in memory (no checkpoints: :func:`train` pre-trains into the run directory
+    instead)."""
     entry = get_algorithm(algo)
     device = torch.device(device)
     if not entry.uses_representation:
@@ -145,7 +89,8 @@ def build_learner(algo: str, data: ImitationData, algo_config: Any, seed: int,
             raise RunError(f"algorithm {algo} does not use a pre-trained representation")
         return entry.build(data, algo_config, seed=seed, device=device)
     if representation is None:
-        representation = pretrain(data, algo_config.representation_config, seed, device)
+        representation = pretrain(data, representation_config or RepresentationConfig(),
+                                  seed, device)
     elif not isinstance(representation, Representation):
         representation = load_representation(representation, data.obs_dim, data.act_dim, device)
     return entry.build(data, algo_config, seed=seed, device=device,
@@ -171,10 +116,11 @@ def action_errors(policy: Any, references: dict[str, tuple[np.ndarray, np.ndarra
             for name, (states, actions) in references.items()}
 
 
-def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = False,
-          stop_after: int | None = None,
+def train(config: ImitateOptions, out: str | Path, sink: MetricSink | None = None,
+          progress: bool = False, stop_after: int | None = None,
           pretrain_sink: MetricSink | None = None) -> dict[str, Any]:
-    """Run (or resume) ``config``; returns the summary (also written to summary.json).
+    """Run (or resume) ``config`` in the run directory ``out``; returns the summary (also
+    written to summary.json).
 
     ``stop_after`` ends the call after that many updates in total without finishing the
     run (its checkpoint stays) — the way tests simulate an interruption.
@@ -187,10 +133,9 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     ``checkpoint_every`` updates, so a run stopped during it resumes it. The run's
     ``wall_time_s`` counts that pre-training too.
     """
-    config.validate()
     flush_denormals()
     entry = get_algorithm(config.algo)
-    algo_config = make_config(config.algo, config.algo_config)
+    algo_config = config.algorithm_config()
     device = resolve_device(config.device)
     data = load_run_data(config, progress=progress)
     references = action_references(data)
@@ -199,10 +144,12 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     if not pretrains_inline:  # a bad option or artifact fails before anything is written
         learner = build_learner(config.algo, data, algo_config, config.seed, device,
                                 config.representation)
-    out = Path(config.out)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RunError(f"{out} is a file, not a run directory; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     config_path, checkpoint_path = out / "config.json", out / "checkpoint.pt"
-    full_config = {"run": config.to_json(), "algo_config": asdict(algo_config),
+    full_config = {"run": to_dict(config), "algo_config": asdict(algo_config),
                    "data": data.provenance}
     inline_dir = out / INLINE_REPRESENTATION
     if checkpoint_path.exists() or inline_dir.is_dir():
@@ -221,7 +168,7 @@ def train(config: RunConfig, sink: MetricSink | None = None, progress: bool = Fa
     try:
         if pretrains_inline:
             representation = pretrain_into(
-                inline_dir, data, algo_config.representation_config, config.seed, device,
+                inline_dir, data, config.pretraining_config(), config.seed, device,
                 sink=pretrain_sink if pretrain_sink is not None else sink,
                 log_every=config.log_every, checkpoint_every=config.checkpoint_every,
                 progress=progress, description="inline pre-training")

@@ -13,12 +13,13 @@ file system.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from reprdice.config import OptionError, check_options, describe, from_dict, option
+from reprdice.config import OptionError, check_options, describe, from_dict, option, to_dict
 
 SEED_MAX = 2**32 - 1
 """numpy's and torch's seeds both take this; larger ones are refused, not wrapped."""
@@ -50,6 +51,9 @@ class TaskOptions:
     """task to use"""
     dynamics: Literal["sim", "real"] | None = None
     """Go2 tasks: the nominal simulator (sim, the default) or the shifted 'real robot' (real)"""
+    max_episode_steps: int | None = option(None, ge=1, le=100_000)
+    """cap on an episode's length, for evaluation and generated data (default: the task's
+    own time limit)"""
 
     def __post_init__(self) -> None:
         check_options(self)
@@ -65,7 +69,10 @@ class TaskOptions:
     @property
     def env_options(self) -> dict[str, Any]:
         """The environment's options (``reprdice.envs.make(task, **env_options)``)."""
-        return {"dynamics": self.dynamics} if self.dynamics else {}
+        options: dict[str, Any] = {"dynamics": self.dynamics} if self.dynamics else {}
+        if self.max_episode_steps is not None:
+            options["max_episode_steps"] = self.max_episode_steps
+        return options
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,12 +128,25 @@ class TrainingOptions(TaskOptions):
     started again on the same directory"""
     device: Device = "auto"
     """auto picks CUDA when present"""
+    representation_config: dict[str, Any] = option(default_factory=dict,
+                                                   flag="set-representation")
+    """overrides of the representation's config fields (the fields: reprdice algos
+    representation), FIELD=VALUE on the command line, for the pre-training this job runs:
+    a pretrain job's, or an imitation run's own when its algorithm uses a representation and
+    none is given"""
 
     def check(self) -> None:
         super().check()
         if self.checkpoint_every % self.log_every:
             raise OptionError("checkpoint_every", f"must be a multiple of log_every "
                                                   f"({self.log_every}), got {self.checkpoint_every}")
+        _canonical(self, "representation_config", self.pretraining_config())
+
+    def pretraining_config(self) -> Any:
+        """The representation's frozen config with ``representation_config`` applied."""
+        from reprdice.algos.representation import RepresentationConfig
+        return _nested("representation_config", RepresentationConfig,
+                       self.representation_config)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -156,7 +176,12 @@ class ImitateOptions(TrainingOptions):
         if self.representation is not None and not entry.uses_representation:
             raise OptionError("representation", f"algorithm {self.algo} does not use a "
                                                  f"pre-trained representation")
-        self.algorithm_config()
+        if self.representation_config and not (entry.uses_representation
+                                                and self.representation is None):
+            raise OptionError("representation_config", "applies only to a run that pre-trains "
+                                                        "its own representation (an algorithm "
+                                                        "that uses one, given none)")
+        _canonical(self, "algo_config", self.algorithm_config())
 
     def algorithm_config(self) -> Any:
         """The algorithm's frozen config with ``algo_config`` applied."""
@@ -175,13 +200,11 @@ class PretrainOptions(TrainingOptions):
     """gradient updates (0 writes the untrained phi, mu: an ablation's control)"""
     eval_every: int = option(5000, ge=0, le=STEPS_MAX)
     """updates between held-out diagnostics, 0 for the end only"""
-    representation_config: dict[str, Any] = option(default_factory=dict, flag="set")
-    """overrides of the representation's config fields, FIELD=VALUE on the command line
-    (the fields: reprdice algos representation)"""
 
     def check(self) -> None:
         super().check()
-        self.pretraining_config()
+        if "steps" in self.representation_config:
+            raise OptionError("representation_config.steps", "is the job's own steps option")
 
     def pretraining_config(self) -> Any:
         """The representation's frozen config with ``representation_config`` applied and
@@ -205,6 +228,14 @@ class EvaluateOptions(TaskOptions):
     """evaluation seed"""
 
 
+def _canonical(options: Any, field: str, config: Any) -> None:
+    # Overrides given as strings (the command line's FIELD=VALUE) are kept as the typed,
+    # JSON-able values they stand for, so a run launched from the shell and the same run
+    # launched from the dashboard record the same config.
+    values = to_dict(config)
+    object.__setattr__(options, field, {name: values[name] for name in getattr(options, field)})
+
+
 def _nested(field: str, cls: type, values: dict[str, Any]) -> Any:
     # A nested config's error names its place in the job's options, e.g.
     # algo_config.actor_lr, as the API reports it.
@@ -216,43 +247,57 @@ def _nested(field: str, cls: type, values: dict[str, Any]) -> Any:
         raise OptionError(field, str(error)) from None
 
 
-def check_paths(options: TaskOptions, pending: Callable[[Path], bool] = lambda path: False
-                ) -> None:
+def check_paths(options: TaskOptions, pending: Callable[[Path], bool] = lambda path: False,
+                roots: Sequence[Path] | None = None) -> TaskOptions:
     """Check that every path option names what it must (a dataset file, a representation
-    artifact, a policy that fits the task). ``pending(path)`` says whether a path that does
-    not exist yet will be written by a job this one waits for."""
+    artifact, a policy file or run directory); returns the options with those paths
+    resolved. ``pending(path)``: whether a path that does not exist yet will be written by
+    a job this one waits for. With ``roots``, a path must resolve (symlinks followed) inside
+    one of them, and one outside gets the same answer whether or not it exists."""
+    resolved: dict[str, Any] = {}
     for spec in describe(type(options)):
         kind = spec.constraint.path
         value = getattr(options, spec.name)
         if kind is None or value is None:
             continue
+        items = []
         for item in (value if isinstance(value, tuple) else (value,)):
-            problem = _path_problem(kind, item, options.task, pending)
+            path, problem = _path_problem(kind, item, pending, roots)
             if problem:
                 raise OptionError(spec.name, problem)
+            items.append(path)
+        resolved[spec.name] = tuple(items) if isinstance(value, tuple) else items[0]
+    return dataclasses.replace(options, **resolved) if resolved else options
 
 
-def _path_problem(kind: str, value: str, task: str, pending: Callable[[Path], bool]) -> str:
+def _path_problem(kind: str, value: str, pending: Callable[[Path], bool],
+                  roots: Sequence[Path] | None) -> tuple[str, str]:
+    """(the path as the job will use it, what is wrong with it or "")."""
     if "\x00" in value:
-        return "a path cannot hold a NUL character"
+        return value, "a path cannot hold a NUL character"
     if kind == "policy":
         from reprdice.experts import POLICY_NAMES
         if value in POLICY_NAMES:
-            return ""
-    path = Path(value)
+            return value, ""
+    path = Path(value).expanduser()
+    if roots is not None:
+        path = path.resolve()
+        if not any(path.is_relative_to(Path(root).resolve()) for root in roots):
+            return value, (f"{value} is outside the directories jobs may read (the runs "
+                           f"directory and the configured data roots)")
     if not path.exists():
-        return "" if pending(path) else f"{value} does not exist"
+        return str(path), "" if pending(path) else f"{value} does not exist"
     if kind == "dataset" and not path.is_file():
-        return f"{value} is not a dataset file"
+        return str(path), f"{value} is not a dataset file"
     if kind == "representation":
-        from reprdice.representation.artifact import META_FILE
+        from reprdice.algos.representation_artifact import META_FILE
         if not (path / META_FILE).is_file():
-            return f"{value} is not a representation artifact (no {META_FILE} in it)"
+            return str(path), f"{value} is not a representation artifact (no {META_FILE} in it)"
     if kind == "policy":
         file = path / "policy.pt" if path.is_dir() else path
         if not file.is_file():
-            return f"{value} is not a policy file or a run directory with policy.pt"
-    return ""
+            return str(path), f"{value} is not a policy file or a run directory with policy.pt"
+    return str(path), ""
 
 
 JOB_OPTIONS: dict[str, type[TaskOptions]] = {

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import TINY_BC, group_alive, job_of, wait_for
+from conftest import TINY_BC, authenticated_client, group_alive, job_of, wait_for
 
 
 def _wait_final(client, job_id: int, timeout_s: float = 180.0) -> dict:
@@ -60,7 +60,7 @@ def test_cancel_kills_the_process_group_and_retry_resumes(client, tiny_expert_da
     from app.storage.models import Job
 
     with client.app.state.sessions() as session:
-        pgid = int(session.get(Job, job_id).handle)
+        pgid = int(session.get(Job, job_id).handle.partition("@")[0])
     assert group_alive(pgid)
     cancelled = client.post(f"/api/jobs/{job_id}/cancel").json()
     assert cancelled["status"] == "cancelled"
@@ -81,7 +81,7 @@ def test_cancel_kills_the_process_group_and_retry_resumes(client, tiny_expert_da
 def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_dataset):
     config = {"task": "hopper", "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000,
               "log_every": 100, "checkpoint_every": 100,
-              "set": ["feature_dim=16", "hidden=32,32", "batch_size=32"]}
+              "representation_config": {"feature_dim": 16, "hidden": [32, 32], "batch_size": 32}}
     job_id = client.post("/api/jobs", json={"kind": "pretrain", "config": config}).json()["id"]
     wait_for(lambda: (job_of(client, job_id)["progress_step"] or 0) >= 300,
              what="pre-training past its first checkpoints")
@@ -98,7 +98,7 @@ def test_a_retried_pretrain_job_resumes_from_its_checkpoint(client, tiny_expert_
 def test_a_zero_step_pretrain_job_writes_the_untrained_control(client, tiny_expert_dataset):
     # steps=0 is the CLI's untrained phi, mu (an ablation's control); the form allows it.
     config = {"task": "hopper", "expert_dataset": str(tiny_expert_dataset), "steps": 0,
-              "set": ["feature_dim=16", "hidden=32,32", "batch_size=32"]}
+              "representation_config": {"feature_dim": 16, "hidden": [32, 32], "batch_size": 32}}
     response = client.post("/api/jobs", json={"kind": "pretrain", "config": config})
     assert response.status_code == 201, response.text
     job = _wait_final(client, response.json()["id"])
@@ -113,9 +113,9 @@ def test_a_zero_step_pretrain_job_writes_the_untrained_control(client, tiny_expe
 def test_an_imitation_job_shows_and_resumes_its_inline_pretraining(client, tiny_expert_dataset):
     config = {"algo": "reprdice", "task": "hopper", "expert_dataset": str(tiny_expert_dataset),
               "steps": 200, "log_every": 100, "checkpoint_every": 100, "eval_every": 0,
-              "algo_config": {"actor_hidden": [32, 32], "f_hidden": [32, 32],
-                              "repr_feature_dim": 16, "repr_hidden": [32, 32],
-                              "repr_batch_size": 32, "repr_steps": 10_000_000}}
+              "algo_config": {"actor_hidden": [32, 32], "f_hidden": [32, 32]},
+              "representation_config": {"feature_dim": 16, "hidden": [32, 32],
+                                        "batch_size": 32, "steps": 10_000_000}}
     job_id = client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
 
     def pretraining_steps() -> list[int]:
@@ -147,27 +147,40 @@ def test_cancel_of_a_queued_job_and_dependencies(client):
     assert job["status"] == "failed" and "waits for" in job["error"] and job["attempts"] == 0
 
 
-def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_path):
+def test_a_policy_path_is_checked_at_submission_and_its_fit_by_the_worker(client, tmp_path):
     from reprdice.data.normalizer import Normalizer
     from reprdice.nets import TanhGaussianActor
     from reprdice.policies import ActorPolicy
 
+    runs = client.app.state.settings.runs_dir
+    policy_dir = runs / "uploaded"
     ActorPolicy(TanhGaussianActor(11, 3, hidden=(8,)), Normalizer.identity(11)).save(
-        tmp_path / "policy.pt")
+        policy_dir / "policy.pt")
     before = client.get("/api/jobs").json()["total"]
-    response = client.post("/api/jobs", json={"kind": "evaluate", "config": {
-        "task": "halfcheetah", "policy": str(tmp_path)}})
-    assert response.status_code == 422, response.text
-    (error,) = response.json()["detail"]
-    assert error["loc"] == ["body", "config", "policy"] and "has 17 and 6" in error["msg"]
-    assert client.get("/api/jobs").json()["total"] == before
-    # The same policy on its own task, and a policy a queued job has yet to write, pass.
-    for policy in (tmp_path, tmp_path / "written-later"):
+    # A path that does not exist, and one outside the directories jobs may read, are
+    # refused before anything is queued (the server never opens a policy file itself).
+    for policy, message in ((runs / "missing", "does not exist"),
+                            (tmp_path.parent, "outside the directories jobs may read")):
         response = client.post("/api/jobs", json={"kind": "evaluate", "config": {
-            "task": "hopper", "policy": str(policy), "episodes": 1, "render_episodes": 0,
-            "projection": False}})
-        assert response.status_code == 201, response.text
-        client.post(f"/api/jobs/{response.json()['id']}/cancel")
+            "task": "hopper", "policy": str(policy)}})
+        assert response.status_code == 422, response.text
+        (error,) = response.json()["detail"]
+        assert error["loc"] == ["body", "config", "policy"] and message in error["msg"]
+    assert client.get("/api/jobs").json()["total"] == before
+    # A policy of another task is the worker's to refuse, naming both sizes.
+    job_id = client.post("/api/jobs", json={"kind": "evaluate", "config": {
+        "task": "halfcheetah", "policy": str(policy_dir), "episodes": 1, "render_episodes": 0,
+        "projection": False}}).json()["id"]
+    job = _wait_final(client, job_id)
+    assert job["status"] == "failed" and "has 17 and 6" in job["error"], job["error"]
+    # A policy the job it waits for will write is accepted before it exists.
+    first = client.post("/api/jobs", json={"kind": "imitate", "config": {
+        **TINY_BC, "steps": 10_000_000}}).json()["id"]
+    later = client.post("/api/jobs", json={"kind": "evaluate", "after_id": first, "config": {
+        "task": "hopper", "policy": job_of(client, first)["run_dir"], "episodes": 1}})
+    assert later.status_code == 201, later.text
+    for pending in (first, later.json()["id"]):
+        client.post(f"/api/jobs/{pending}/cancel")
 
 
 @pytest.mark.parametrize("body, field", [
@@ -179,21 +192,36 @@ def test_evaluating_an_existing_policy_of_another_task_is_refused(client, tmp_pa
      ["body", "config", "checkpoint_every"]),
     ({"kind": "pretrain", "config": {"task": "hopper", "log_every": 100, "checkpoint_every": 150}},
      ["body", "config", "checkpoint_every"]),
-    # The pretrain form is built from the CLI's parser, minimums included.
+    # The pretrain form and the CLI's parser come from one declaration, minimums included.
     ({"kind": "pretrain", "config": {"task": "hopper", "steps": -1}}, ["body", "config", "steps"]),
     ({"kind": "pretrain", "config": {"task": "hopper", "expert_episodes": 0}},
      ["body", "config", "expert_episodes"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"lr": "fast"}}},
-     ["body", "config", "algo_config"]),
+     ["body", "config", "algo_config", "lr"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"hidden": []}}},
-     ["body", "config", "algo_config"]),
+     ["body", "config", "algo_config", "hidden"]),
     ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"hidden": [64, 0]}}},
-     ["body", "config", "algo_config"]),
-    # A pretrain job's FIELD=VALUE list is checked at submission, as the CLI checks --set.
-    ({"kind": "pretrain", "config": {"task": "hopper", "set": ["feature_dim=big"]}},
-     ["body", "config", "set"]),
-    ({"kind": "pretrain", "config": {"task": "hopper", "set": ["width=3"]}},
-     ["body", "config", "set"]),
+     ["body", "config", "algo_config", "hidden"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "algo": "valuedice",
+                                    "algo_config": {"actor_lr": -1}}},
+     ["body", "config", "algo_config", "actor_lr"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "algo_config": {"zzz": 1}}},
+     ["body", "config", "algo_config", "zzz"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "representation_config": {"feature_dim": 8}}},
+     ["body", "config", "representation_config"]),  # BC pre-trains no representation
+    ({"kind": "imitate", "config": {**TINY_BC, "algo": "reprdice",
+                                    "representation": "/no/such/artifact"}},
+     ["body", "config", "representation"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "steps": 10**30}}, ["body", "config", "steps"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "seed": 2**64}}, ["body", "config", "seed"]),
+    ({"kind": "imitate", "config": {**TINY_BC, "expert_dataset": "/etc/passwd"}},
+     ["body", "config", "expert_dataset"]),
+    # A pretrain job's representation fields are checked at submission too.
+    ({"kind": "pretrain", "config": {"task": "hopper",
+                                     "representation_config": {"feature_dim": "big"}}},
+     ["body", "config", "representation_config", "feature_dim"]),
+    ({"kind": "pretrain", "config": {"task": "hopper", "representation_config": {"width": 3}}},
+     ["body", "config", "representation_config", "width"]),
     ({"kind": "collect", "config": {"task": "hopper", "quality": "great"}},
      ["body", "config", "quality"]),
     ({"kind": "evaluate", "config": {"task": "hopper"}}, ["body", "config", "policy"]),
@@ -258,27 +286,13 @@ def test_algorithms_endpoint_gives_each_config_field_the_cli_would_take(client):
 
     for name, entry in items.items():
         if name == "representation":
-            config = {"task": "hopper", "set": [f"{f['name']}={','.join(map(str, f['default']))}"
-                                                if isinstance(f["default"], list) else
-                                                f"{f['name']}={f['default']}"
-                                                for f in entry["fields"]]}
-            validate_config("pretrain", config)
+            validate_config("pretrain", {"task": "hopper", "representation_config": {
+                f["name"]: f["default"] for f in entry["fields"] if f["name"] != "steps"}})
         else:
             validate_config("imitate", {**TINY_BC, "algo": name, "algo_config": {
                 f["name"]: f["default"] for f in entry["fields"]}})
     missing = client.get("/api/algorithms/sac")
     assert missing.status_code == 404 and "'sac'" in missing.json()["detail"]
-
-
-def test_config_fields_are_the_cli_option_names():
-    from app.jobs.kinds import CollectConfig, EvaluateConfig, ImitateConfig, model_from_command
-
-    for model, command, own in ((CollectConfig, "collect", set()),
-                                (ImitateConfig, "train", {"algo_config"}),
-                                (EvaluateConfig, "eval", {"render_episodes", "width", "height",
-                                                          "fps", "max_steps", "projection"})):
-        cli = set(model_from_command(command, "Cli").model_fields)
-        assert set(model.model_fields) - own <= cli, (command, set(model.model_fields) - own - cli)
 
 
 def _collect(client, **config) -> tuple[int, dict]:
@@ -328,15 +342,13 @@ def test_metric_ingest_over_http_for_remote_workers(client):
 
 
 def test_server_shutdown_records_running_jobs_as_cancelled(app_settings, tiny_expert_dataset):
-    from fastapi.testclient import TestClient
-
     from app.main import create_app
 
-    with TestClient(create_app(app_settings)) as first:
+    with authenticated_client(create_app(app_settings)) as first:
         job_id = first.post("/api/jobs", json={"kind": "imitate", "config": {
             **TINY_BC, "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000}}).json()["id"]
         wait_for(lambda: first.get(f"/api/jobs/{job_id}").json()["progress_step"], what="metrics")
-    with TestClient(create_app(app_settings)) as second:
+    with authenticated_client(create_app(app_settings)) as second:
         job = second.get(f"/api/jobs/{job_id}").json()
         assert job["status"] == "cancelled" and "shut down" in job["error"]
 

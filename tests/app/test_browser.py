@@ -1,9 +1,10 @@
-"""A real browser against a real server: Debian's chromium, driven by Playwright, loads
-the dashboard served by ``reprdice serve`` on 127.0.0.1, launches a run from the form (one
-of the algorithm's options changed in its options panel), watches its curve grow,
-renders a rollout and opens it in the embedded inspector, then compares the run with one
-at the algorithm's defaults. A second test opens a Go2 evaluation's page for its gait
-metrics.
+"""A real browser against a real server: Debian's chromium, driven by Playwright, logs in
+to the dashboard served by ``reprdice serve`` on 127.0.0.1 (once through the login form,
+once through the link with the token the server printed at start-up), launches a run
+from the form (one of the algorithm's options changed in its options panel), watches its
+curve grow, renders a rollout and opens it in the embedded inspector (proxied by the
+app), then compares the run with one at the algorithm's defaults. A second test opens a
+Go2 evaluation's page for its gait metrics.
 
 Select with ``-m browser``. CI installs chromium; elsewhere the test skips without it.
 """
@@ -12,11 +13,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import urllib.request
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -38,13 +41,26 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
-def _submit(server: str, kind: str, config: dict) -> int:
+@dataclass(frozen=True)
+class Dashboard:
+    url: str
+    token: str
+    """The token the server made and printed at start-up (none was configured)."""
+
+    def call(self, path: str, body: dict | None = None) -> dict:
+        """The API the way a script calls it: the token as a bearer header."""
+        request = urllib.request.Request(
+            f"{self.url}{path}", method="GET" if body is None else "POST",
+            headers={"Content-Type": "application/json",
+                     "Authorization": f"Bearer {self.token}"},
+            data=None if body is None else json.dumps(body).encode())
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return json.load(response)
+
+
+def _submit(server: Dashboard, kind: str, config: dict) -> int:
     """POST a job the way a script would; its id."""
-    request = urllib.request.Request(
-        f"{server}/api/jobs", method="POST", headers={"Content-Type": "application/json"},
-        data=json.dumps({"kind": kind, "config": config}).encode())
-    with urllib.request.urlopen(request, timeout=10) as response:
-        return json.load(response)["id"]
+    return server.call("/api/jobs", {"kind": kind, "config": config})["id"]
 
 
 @pytest.fixture
@@ -58,18 +74,27 @@ def server(tmp_path, tiny_expert_dataset):
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
          "--viewer-port", str(viewer_port), "--runs-dir", str(tmp_path / "runs")],
-        stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        stdout=log, stderr=subprocess.STDOUT,
+        env={**{k: v for k, v in os.environ.items() if not k.startswith("REPRDICE_TOKEN")},
+             "OMP_NUM_THREADS": "1"})
     base = f"http://127.0.0.1:{port}"
+
+    def printed_token() -> str | None:
+        assert process.poll() is None, (tmp_path / "server.log").read_text()
+        found = re.search(r"\?token=([A-Za-z0-9_-]+)", (tmp_path / "server.log").read_text())
+        return found and found.group(1)
+
+    dashboard = Dashboard(base, wait_for(printed_token, timeout_s=60, what="the start-up line"))
 
     def healthy() -> bool:
         try:
-            return urllib.request.urlopen(f"{base}/api/health", timeout=2).status == 200
+            return dashboard.call("/api/health")["status"] == "ok"
         except OSError:
             assert process.poll() is None, (tmp_path / "server.log").read_text()
             return False
 
     wait_for(healthy, timeout_s=60, what="server start")
-    yield base
+    yield dashboard
     process.send_signal(signal.SIGINT)
     try:
         process.wait(timeout=30)
@@ -83,14 +108,31 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
 
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1300, "height": 900})
         errors: list[str] = []
+        # Logging in through the form: any page sends a browser without the cookie to it.
+        first = browser.new_page()
+        first.on("pageerror", lambda error: errors.append(str(error)))
+        first.goto(f"{server.url}/ui/datasets.html")
+        first.wait_for_url("**/ui/login.html?next=*")
+        first.locator("#token").fill("not-the-token-at-all")
+        first.locator("#submit").click()
+        expect(first.locator("#error")).to_contain_text("Not a token")
+        first.locator("#token").fill(server.token)
+        first.locator("#submit").click()
+        first.wait_for_url("**/ui/datasets.html")
+        expect(first.locator("#user")).to_contain_text("log out")
+        first.context.close()
+
+        # The link printed at start-up logs in, Jupyter-style, and drops the token.
+        page = browser.new_page(viewport={"width": 1300, "height": 900})
         page.on("pageerror", lambda error: errors.append(str(error)))
-
-        page.goto(f"{server}/")
+        page.goto(f"{server.url}/?token={server.token}")
+        page.wait_for_url("**/ui/index.html")
+        assert "token" not in page.url
         expect(page.locator("#demo")).to_be_visible()  # an empty database offers the demo
+        assert page.evaluate("document.cookie") == ""  # HttpOnly: no script reads the token
 
-        page.goto(f"{server}/ui/launch.html?kind=imitate")
+        page.goto(f"{server.url}/ui/launch.html?kind=imitate")
         form = page.locator("#form")
         form.locator("[name=algo]").select_option("bc")
         form.locator("[name=task]").select_option("hopper")
@@ -114,9 +156,11 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
         form.locator("#submit").click()
         page.wait_for_url("**/ui/run.html?id=*")
         job_id = page.url.rsplit("=", 1)[1]
-        with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
-            assert json.load(response)["config"]["algo_config"] == {"lr": 0.0005}
+        launched = server.call(f"/api/jobs/{job_id}")
+        assert launched["config"]["algo_config"] == {"lr": 0.0005}
+        assert launched["launched_by"]  # the user of the token
         expect(page.locator("#details")).to_contain_text("lr=0.0005")  # what it changed
+        expect(page.locator("#details")).to_contain_text("launched by")
 
         plot = page.locator("#plot-bc_loss")
         expect(plot).to_be_visible(timeout=90_000)
@@ -131,7 +175,7 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
         expect(page.locator("#status")).to_have_text("succeeded", timeout=120_000)
         expect(page.locator("#video-panel")).to_be_visible(timeout=20_000)
         expect(page.locator("#viewer-panel")).to_be_visible(timeout=20_000)
-        # Chromium throttles a cross-origin frame that is off screen; a user scrolls to it.
+        # Chromium throttles a frame that is off screen; a user scrolls to it.
         page.locator("#viewer").scroll_into_view_if_needed()
         viewer = page.frame_locator("#viewer")
         expect(viewer.locator("canvas").first).to_be_attached(timeout=60_000)
@@ -144,11 +188,10 @@ def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):
 
         # The same run again with BC's defaults: the comparison names the one option the
         # first run changed, with the default the second one used (not a blank).
-        with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
-            config = json.load(response)["config"]
+        config = server.call(f"/api/jobs/{job_id}")["config"]
         other = _submit(server, "imitate", {**config, "algo_config": {}, "steps": 20,
                                             "log_every": 10, "checkpoint_every": 10})
-        page.goto(f"{server}/ui/compare.html?ids={job_id},{other}")
+        page.goto(f"{server.url}/ui/compare.html?ids={job_id},{other}")
         lr_row = page.locator("#diff tr", has_text="options.lr")
         expect(lr_row).to_contain_text("0.0005")
         expect(lr_row).to_contain_text("0.001")
@@ -171,8 +214,7 @@ def test_a_go2_evaluation_shows_its_gait_metrics(server):
                                           "render_episodes": 0, "projection": False})
 
     def finished() -> bool:
-        with urllib.request.urlopen(f"{server}/api/jobs/{job_id}", timeout=10) as response:
-            job = json.load(response)
+        job = server.call(f"/api/jobs/{job_id}")
         assert job["status"] not in ("failed", "cancelled"), job.get("error")
         return job["status"] == "succeeded"
 
@@ -182,7 +224,7 @@ def test_a_go2_evaluation_shows_its_gait_metrics(server):
         page = browser.new_page()
         errors: list[str] = []
         page.on("pageerror", lambda error: errors.append(str(error)))
-        page.goto(f"{server}/ui/run.html?id={job_id}")
+        page.goto(f"{server.url}/ui/run.html?id={job_id}&token={server.token}")
         metrics = page.locator("#task-metrics")
         expect(page.locator("#task-metrics-panel")).to_be_visible(timeout=20_000)
         expect(page.locator("#task-metrics-episodes")).to_have_text("mean ± std over 1 episode")

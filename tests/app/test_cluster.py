@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import TINY_BC, free_port, group_alive, job_of, wait_for
+from conftest import (AUTH_HEADERS, TEST_TOKEN, TEST_USER, TINY_BC, authenticated_client, free_port,
+                      group_alive, job_of, server_settings, wait_for)
 
 pytest.importorskip("ray", reason="the Ray executor needs the 'cluster' extra")
 
@@ -78,18 +79,14 @@ def test_the_cluster_refuses_a_client_without_its_token(ray_cluster, tmp_path):
 
 
 @pytest.fixture
-def cluster_client(tmp_path, postgres_database, ray_cluster):
-    from fastapi.testclient import TestClient
-
+def cluster_client(tmp_path, postgres_database, ray_cluster, tiny_expert_dataset):
     from app.jobs.executors import make_executor
     from app.main import create_app
-    from app.settings import Settings
 
-    settings = Settings(runs_dir=tmp_path / "runs", database_url=postgres_database,
-                        executor="ray", ray_address=ray_cluster, workers=2,
-                        viewer_enabled=False, poll_interval_s=0.05)
+    settings = server_settings(tmp_path, database_url=postgres_database, executor="ray",
+                               ray_address=ray_cluster, data_roots=[tiny_expert_dataset.parent])
     # Made here, on the main thread, as `reprdice serve` does (see RayExecutor._connect).
-    with TestClient(create_app(settings, make_executor(settings))) as client:
+    with authenticated_client(create_app(settings, make_executor(settings))) as client:
         yield client
 
 
@@ -143,18 +140,14 @@ def test_jobs_run_cancel_and_resume_on_ray_with_postgresql(cluster_client, tiny_
 
 def test_a_job_no_node_can_take_waits_then_fails_saying_why(tmp_path, postgres_database,
                                                             ray_cluster, tiny_expert_dataset):
-    from fastapi.testclient import TestClient
-
     from app.jobs.executors.ray_cluster import RayExecutor
     from app.main import create_app
-    from app.settings import Settings
 
-    settings = Settings(runs_dir=tmp_path / "runs", database_url=postgres_database,
-                        executor="ray", ray_address=ray_cluster, workers=2,
-                        viewer_enabled=False, poll_interval_s=0.05)
+    settings = server_settings(tmp_path, database_url=postgres_database, executor="ray",
+                               ray_address=ray_cluster, data_roots=[tiny_expert_dataset.parent])
     # The cluster has 2 CPUs; these jobs ask for 3, so no node can ever take them.
     executor = RayExecutor(address=ray_cluster, cpus_per_job=3, start_timeout_s=3)
-    with TestClient(create_app(settings, executor)) as client:
+    with authenticated_client(create_app(settings, executor)) as client:
         config = {**TINY_BC, "expert_dataset": str(tiny_expert_dataset)}
         waiting_id, cancelled_id = (
             client.post("/api/jobs", json={"kind": "imitate", "config": config}).json()["id"]
@@ -196,18 +189,21 @@ def test_a_cluster_address_with_the_embedded_database_is_refused(tmp_path, capsy
     assert not (tmp_path / "reprdice.db").exists()  # refused before anything was written
 
 
-def _serve(runs_dir: Path, database_url: str, address: str, port: int) -> subprocess.Popen:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+def _serve(runs_dir: Path, database_url: str, address: str, port: int,
+           data_root: Path) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "REPRDICE_TOKENS": f"{TEST_USER}:{TEST_TOKEN}"}
     server = subprocess.Popen(
         [str(Path(sys.executable).with_name("reprdice")), "serve", "--port", str(port),
          "--runs-dir", str(runs_dir), "--db", database_url, "--executor", "ray",
-         "--ray-address", address, "--workers", "2", "--viewer-port", "0"],
+         "--ray-address", address, "--workers", "2", "--viewer-port", "0",
+         "--data-root", str(data_root)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
     import httpx
 
     def healthy() -> bool:
         try:
-            return httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2).status_code == 200
+            return httpx.get(f"http://127.0.0.1:{port}/api/health", headers=AUTH_HEADERS,
+                             timeout=2).status_code == 200
         except httpx.HTTPError:
             return False
 
@@ -223,24 +219,26 @@ def test_a_job_outlives_a_crashed_server_and_the_next_server_follows_it(
 
     port = free_port()
     base = f"http://127.0.0.1:{port}/api"
-    first = _serve(tmp_path / "runs", postgres_database, ray_cluster, port)
+    first = _serve(tmp_path / "runs", postgres_database, ray_cluster, port,
+                   tiny_expert_dataset.parent)
     try:
-        job_id = httpx.post(f"{base}/jobs", json={"kind": "imitate", "config": {
+        job_id = httpx.post(f"{base}/jobs", headers=AUTH_HEADERS, json={"kind": "imitate", "config": {
             **TINY_BC, "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000,
             "log_every": 100}}).json()["id"]
-        wait_for(lambda: httpx.get(f"{base}/jobs/{job_id}").json()["progress_step"],
+        wait_for(lambda: httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json()["progress_step"],
                  timeout_s=180, what="the job's first metrics")
     finally:
         os.killpg(first.pid, signal.SIGKILL)  # a crash: no shutdown, no cancel
         first.wait(timeout=30)
     time.sleep(1)
-    second = _serve(tmp_path / "runs", postgres_database, ray_cluster, port)
+    second = _serve(tmp_path / "runs", postgres_database, ray_cluster, port,
+                   tiny_expert_dataset.parent)
     try:
-        step = httpx.get(f"{base}/jobs/{job_id}").json()["progress_step"]
-        later = wait_for(lambda: (j := httpx.get(f"{base}/jobs/{job_id}").json())
+        step = httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json()["progress_step"]
+        later = wait_for(lambda: (j := httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json())
                          ["progress_step"] > step and j, timeout_s=60, what="more progress")
         assert later["status"] == "running" and later["attempts"] == 1  # the same process
-        assert httpx.post(f"{base}/jobs/{job_id}/cancel").json()["status"] == "cancelled"
+        assert httpx.post(f"{base}/jobs/{job_id}/cancel", headers=AUTH_HEADERS).json()["status"] == "cancelled"
     finally:
         os.killpg(second.pid, signal.SIGTERM)
         second.wait(timeout=60)

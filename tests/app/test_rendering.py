@@ -20,7 +20,9 @@ def test_evaluate_job_writes_video_rollout_and_projection(client, tiny_expert_da
     render = client.post("/api/jobs", json={
         "kind": "evaluate", "after_id": train, "parent_id": train,
         "config": {"task": "hopper", "policy": run_dir, "episodes": 1, "render_episodes": 1,
-                   "max_steps": 40, "width": 160, "height": 120, "fps": 25}}).json()["id"]
+                   "max_steps": 40, "width": 160, "height": 120, "fps": 25}})
+    assert render.status_code == 201, render.text
+    render = render.json()["id"]
     job = wait_for(lambda: (j := client.get(f"/api/jobs/{render}").json())["status"]
                    in ("succeeded", "failed") and j, timeout_s=240, what="render job")
     assert job["status"] == "succeeded", (job["error"], client.get(f"/api/jobs/{render}/logs").json()["text"])

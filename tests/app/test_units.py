@@ -1,6 +1,5 @@
-"""Small pieces of the app: configs back to CLI options, feature sources and PCA, the
-job-list cache, server-sent events and the changes they report, kinds the installed CLI
-lacks, a missing cluster extra."""
+"""Small pieces of the app: feature sources and PCA, the job-list cache, server-sent events
+and the changes they report, a missing cluster extra."""
 
 from __future__ import annotations
 
@@ -9,45 +8,6 @@ import json
 import numpy as np
 import pytest
 import torch
-
-
-def test_config_to_argv_round_trips_through_the_cli_parser():
-    from app.jobs.kinds import model_from_command
-    from app.jobs.runners import config_to_argv
-    from reprdice.cli import build_parser
-
-    config = model_from_command("train", "Train").model_validate(
-        {"algo": "bc", "task": "hopper", "steps": 7, "aux_datasets": ["a.npz", "b.npz"],
-         "set": ["lr=0.1"], "seed": 3}).model_dump()
-    args = build_parser().parse_args(["train", *config_to_argv("train", config), "--out", "x"])
-    assert (args.algo, args.steps, args.seed) == ("bc", 7, 3)
-    assert args.aux_datasets == ["a.npz", "b.npz"] and args.set == ["lr=0.1"]
-
-
-def test_models_from_the_cli_validate_choices_and_types():
-    from pydantic import ValidationError
-
-    from app.jobs.kinds import model_from_command
-
-    model = model_from_command("collect", "Collect")
-    assert model.model_validate({"task": "hopper", "quality": "expert"}).seed == 0
-    with pytest.raises(ValidationError) as error:
-        model.model_validate({"task": "hopper", "quality": "superb"})
-    assert error.value.errors()[0]["loc"] == ("quality",)
-    assert model_from_command("no-such-command", "X") is None
-
-
-def test_a_kind_the_installed_cli_lacks_is_refused_naming_kind(monkeypatch):
-    from app.jobs import kinds
-
-    monkeypatch.setattr(kinds, "model_from_command", lambda *_: None)
-    kinds.job_kinds.cache_clear()
-    try:
-        with pytest.raises(kinds.ConfigError) as error:
-            kinds.validate_config("pretrain", {"task": "hopper"})
-        assert error.value.errors[0]["loc"] == ["kind"]
-    finally:
-        kinds.job_kinds.cache_clear()
 
 
 class _StubRepresentation:
@@ -123,40 +83,6 @@ def test_events_report_each_change_once(client):
     client.put(f"/api/jobs/{job_id}/tags", json={"tags": ["x"]})  # touches updated_at
     later, newer = changed_since(sessions, since)
     assert [c.id for c in later] == [job_id] and newer > since
-
-
-def test_a_representation_for_an_algorithm_without_one_is_refused(monkeypatch):
-    from types import SimpleNamespace
-
-    from app.jobs.kinds import ConfigError, validate_config
-    from reprdice.algos import ALGORITHMS
-
-    monkeypatch.setitem(ALGORITHMS, "plain", SimpleNamespace(name="plain", uses_representation=False))
-    with pytest.raises(ConfigError) as error:
-        validate_config("imitate", {"algo": "plain", "task": "hopper", "representation": "/r"})
-    assert error.value.errors[0]["loc"] == ["config", "representation"]
-
-
-def test_the_metrics_follower_reads_a_resumed_commands_rewritten_file(tmp_path):
-    from app.jobs.runners import JsonlFollower
-    from reprdice.training.sinks import JsonlSink, MemorySink
-
-    path, forwarded = tmp_path / "metrics.jsonl", MemorySink()
-    follower = JsonlFollower(path, forwarded)
-    first = JsonlSink(path)
-    for step in (10, 20, 30):
-        first.log(step, {"loss": float(step)})
-    first.close()
-    follower._read()
-    # A command resumed from its checkpoint at step 20 drops the record of 30 and logs on;
-    # its new file is read from the start, not from the old file's length.
-    resumed = JsonlSink(path, resume_step=20)
-    for step in (30, 40):
-        resumed.log(step, {"loss": -float(step)})
-    resumed.close()
-    follower._read()
-    assert [(r["step"], r["loss"]) for r in forwarded.records] == [
-        (10, 10.0), (20, 20.0), (30, 30.0), (10, 10.0), (20, 20.0), (30, -30.0), (40, -40.0)]
 
 
 def test_a_runs_own_inline_representation_is_its_feature_source(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "go2.py"  # two
 def load_benchmark():
     spec = importlib.util.spec_from_file_location("go2_benchmark", BENCHMARK)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -59,25 +61,91 @@ def test_reprdice_overrides_are_checked_before_anything_runs(capsys):
     module = load_benchmark()
     args = module.parse_args(["--reprdice-set", "normalizer=representation",
                               "--reprdice-set", "penalize_features=false"])
-    assert args.reprdice_overrides == {"repr_negatives": "all", **module.DICE_SETTING,
-                                       "normalizer": "representation",
+    assert args.reprdice_overrides == {**module.DICE_SETTING, "normalizer": "representation",
                                        "penalize_features": "false"}
-    for bad, reason in (("normaliser=expert", "unknown"), ("normalizer=raw", "normalizer must"),
-                        ("normalizer", "FIELD=VALUE")):
+    for bad, reason in (("normaliser=expert", "did you mean normalizer"),
+                        ("normalizer=raw", "normalizer: 'raw' is not one of"),
+                        ("normalizer", "FIELD=VALUE"),
+                        # a representation field is the representation's, not ReprValueDICE's
+                        ("repr_negatives=all", "unknown ReprValueDICEConfig field")):
         with pytest.raises(SystemExit):
             module.parse_args(["--reprdice-set", bad])
         assert reason in capsys.readouterr().err
     with pytest.raises(SystemExit):
         module.parse_args(["--valuedice-set", "gradient_penalty_target=-1"])
-    assert "--valuedice-set: gradient_penalty_target must be >= 0" in capsys.readouterr().err
+    assert ("--valuedice-set: gradient_penalty_target: must be at least 0, got -1"
+            in capsys.readouterr().err)
     # The results' setting names ValueDICE's overrides (only when there are any: older
     # files, made with the reference's defaults, merge).
     args = module.parse_args(["--valuedice-set", "gradient_penalty_target=0"])
     assert module.result_setting(args)["valuedice_overrides"] == {
         **module.DICE_SETTING, "gradient_penalty_target": "0"}
     reference = module.parse_args(["--reference-dice"])
-    assert reference.reprdice_overrides == {"repr_negatives": "all"}
+    assert reference.reprdice_overrides == {}
     assert "valuedice_overrides" not in module.result_setting(reference)
+    # --reference-dice is about the DICE learners: the representation keeps the benchmark's.
+    assert reference.representation_overrides == module.REPRESENTATION_SETTING
+
+
+def test_the_representation_setting_is_the_default_and_each_field_can_be_overridden(
+        tmp_path, capsys):
+    from reprdice.algos.representation import RepresentationConfig
+
+    module = load_benchmark()
+    # The benchmark's setting differs from the library's defaults (expert negatives, 50k
+    # updates) and is what the inline pre-training gets.
+    assert module.REPRESENTATION_SETTING == {"negatives": "all", "steps": 20_000}
+    assert RepresentationConfig().negatives == "expert"
+    default = module.parse_args([])
+    assert default.representation_overrides == {"negatives": "all", "steps": 20_000}
+    data = (tmp_path / "walk" / "expert.npz", tmp_path / "walk" / "medium.npz")
+    from reprdice.data import save_dataset
+    from reprdice.data.synthetic import linear_system_episodes
+    save_dataset(linear_system_episodes(2, 10, seed=0), data[0])
+    run = module.run_config("reprdice", "go2-walk", 0, data, default)
+    config = run.options.pretraining_config()
+    assert (config.negatives, config.steps) == ("all", 20_000)
+    assert run.options.algorithm_config().dual_steps == 3
+    # The methods that pre-train nothing get no representation fields.
+    assert module.run_config("bc", "go2-walk", 0, data, default).options.representation_config == {}
+    # Overridden field by field, as the typed values the field takes.
+    changed = module.parse_args(["--set-representation", "negatives=expert",
+                                 "--set-representation", "feature_dim=256"])
+    assert changed.representation_overrides == {"negatives": "expert", "steps": 20_000,
+                                                "feature_dim": 256}
+    assert (module.result_setting(changed)["representation_overrides"]
+            == changed.representation_overrides)
+    assert module.result_setting(module.parse_args(["--set-representation", "steps=20000"])) \
+        == module.result_setting(default)
+    # Refused before anything runs, naming the field.
+    for bad, reason in (("negatives=some", "negatives: 'some' is not one of expert, all"),
+                        ("stepz=1", "did you mean steps"),
+                        ("steps=-1", "steps: must be at least 0"),
+                        ("steps", "FIELD=VALUE")):
+        with pytest.raises(SystemExit):
+            module.parse_args(["--set-representation", bad])
+        assert "--set-representation: " in (err := capsys.readouterr().err) and reason in err
+    # A given representation is pre-trained already: nothing to override, and its runs'
+    # setting carries none.
+    with pytest.raises(SystemExit):
+        module.parse_args(["--methods", "stock", "--representation", "somewhere",
+                           "--set-representation", "negatives=all"])
+    assert "not to a --representation given" in capsys.readouterr().err
+    given = module.parse_args(["--methods", "stock", "--representation", "somewhere"])
+    assert "representation_overrides" not in module.result_setting(given)
+
+
+def test_flags_that_set_a_library_option_are_checked_by_its_declaration(capsys):
+    module = load_benchmark()
+    for flag, value, reason in (("--steps", "0", "--steps: must be at least 1, got 0"),
+                                ("--episodes", "1001", "--episodes: must be at most 1000"),
+                                ("--expert-episodes", "0", "--expert-episodes: must be at least 1"),
+                                ("--max-episode-steps", "0", "--max-episode-steps: must be at "
+                                                             "least 1")):
+        with pytest.raises(SystemExit):
+            module.parse_args([flag, value])
+        assert reason in capsys.readouterr().err
+    assert module.parse_args(["--max-episode-steps", "50"]).max_episode_steps == 50
 
 
 def test_the_benchmark_dice_setting_is_the_default_and_each_field_can_be_overridden():
@@ -85,7 +153,7 @@ def test_the_benchmark_dice_setting_is_the_default_and_each_field_can_be_overrid
     default = module.parse_args([])
     assert default.steps == 30_000
     assert default.valuedice_overrides == module.DICE_SETTING
-    assert default.reprdice_overrides == {"repr_negatives": "all", **module.DICE_SETTING}
+    assert default.reprdice_overrides == module.DICE_SETTING
     # Spelling the setting out gives the same setting, so folders made that way still merge.
     spelled = [f"--{algo}-set={k}={v}" for algo in ("reprdice", "valuedice")
                for k, v in module.DICE_SETTING.items()]
@@ -96,6 +164,42 @@ def test_the_benchmark_dice_setting_is_the_default_and_each_field_can_be_overrid
     from reprdice.algos import make_config
     assert make_config("reprdice", default.reprdice_overrides).initial_states == "telescoped"
     assert make_config("valuedice", default.valuedice_overrides).gradient_penalty_target == 0.1
+
+
+def test_a_finished_run_is_reused_only_with_the_options_of_this_call(tmp_path):
+    import dataclasses
+
+    from reprdice.config import to_dict
+    from reprdice.data import save_dataset
+    from reprdice.data.synthetic import linear_system_episodes
+
+    module = load_benchmark()
+    data = (tmp_path / "walk" / "expert.npz", tmp_path / "walk" / "medium.npz")
+    save_dataset(linear_system_episodes(2, 10, seed=0), data[0])
+    args = module.parse_args(["--out", str(tmp_path / "bench")])
+    run = module.run_config("reprdice", "go2-walk", 0, data, args)
+    assert run.out == tmp_path / "bench" / "runs" / "reprdice-go2-walk-seed0"
+    assert run.options.env_options == {"dynamics": "real"}
+    assert module.run_clash(run) == []  # nothing there yet
+
+    def finish(options) -> None:
+        run.out.mkdir(parents=True, exist_ok=True)
+        (run.out / "config.json").write_text(json.dumps({"run": to_dict(options)}))
+        (run.out / "summary.json").write_text("{}")
+
+    finish(run.options)  # as training this run leaves it
+    assert module.run_clash(run) == []
+    finish(dataclasses.replace(run.options, steps=150))
+    assert module.run_clash(run) == ["steps 150 (this call: 30000)"]
+    finish(dataclasses.replace(run.options, representation_config={"negatives": "expert"}))
+    [clash] = module.run_clash(run)
+    assert clash.startswith("representation_config {'negatives': 'expert'}")
+    # A run whose ReprValueDICE config held the representation's fields is not this one.
+    old = {**to_dict(run.options), "representation_config": None,
+           "algo_config": {"repr_negatives": "all", **run.options.algo_config}}
+    (run.out / "config.json").write_text(json.dumps({"run": old}))
+    assert [c.split(" ")[0] for c in module.run_clash(run)] == ["algo_config",
+                                                                "representation_config"]
 
 
 def test_falls_are_reported_seed_by_seed():
@@ -136,15 +240,26 @@ def test_results_of_earlier_calls_merge_seed_by_seed(tmp_path):
 def test_results_of_another_setting_are_refused_and_old_ones_kept(tmp_path, capsys):
     module = load_benchmark()
     # Files from before settings were recorded were all made with the reference's defaults.
-    setting = module.result_setting(module.parse_args(["--steps", "300", "--reference-dice"]))
+    setting = module.result_setting(module.parse_args(["--steps", "300", "--reference-dice",
+                                                       "--methods", "stock",
+                                                       "--representation", "repr/{task}"]))
     (tmp_path / "results.json").write_text(json.dumps({
         "setting": {**setting, "steps": 100}, "seeds": {}, "episodes": {}}))
     with pytest.raises(ValueError, match=r"steps 100 \(this call: 300\)"):
         module.load_previous(tmp_path, setting)
+    # Results whose ReprValueDICE config held the representation's fields (repr_negatives)
+    # are of another setting than any this benchmark makes now.
+    inline = module.result_setting(module.parse_args(["--steps", "300"]))
+    (tmp_path / "results.json").write_text(json.dumps({
+        "setting": {**inline, "reprdice_overrides": {
+            "repr_negatives": "all", **inline["reprdice_overrides"]}},
+        "seeds": {}, "episodes": {}}))
+    with pytest.raises(ValueError, match="repr_negatives"):
+        module.load_previous(tmp_path, inline)
     # A file from before settings were recorded, whose args say what they were, merges.
     legacy_args = {"seeds": "[0, 1]", "steps": "300", "episodes": "20",
                    "expert_episodes": "17", "aux_episodes": "180", "max_episode_steps": "None",
-                   "representation": "None", "reprdice_overrides": "{'repr_negatives': 'all'}"}
+                   "representation": "repr/{task}", "reprdice_overrides": "{}"}
     stock = [{"fell": 0.0}] * 4
     (tmp_path / "results.json").write_text(json.dumps({
         "args": legacy_args, "episodes": {"stock": {"go2-turn": stock}}}))

@@ -37,6 +37,7 @@ def _load_benchmark(name: str):
 def test_every_reproduction_budget_gives_valid_runs_of_every_algorithm(tmp_path):
     # A budget whose evaluation interval the log interval does not divide once crashed a
     # grid only after an hour of pre-training; the run configs are checked here instead.
+    # Building the options checks them as ``reprdice train`` and ``pretrain`` do.
     reproduce = _load_benchmark("reproduce")
     for name, budget in reproduce.BUDGETS.items():
         for experiment, algo, uses_medium, setting in reproduce.GRID:
@@ -44,8 +45,16 @@ def test_every_reproduction_budget_gives_valid_runs_of_every_algorithm(tmp_path)
                                 "medium.npz" if uses_medium else None,
                                 "repr" if setting else None)
             config = reproduce.run_config(job, budget)
-            config.validate()
             assert config.steps == budget.steps and config.checkpoint_every % config.log_every == 0
+            assert config.algorithm_config().batch_size == budget.algo_overrides.get(
+                algo, {}).get("batch_size", 256)
+            if setting is not None:
+                pretrain = reproduce.pretrain_options(
+                    reproduce.Job("pretrain", "hopper", 0, "repr", setting=setting,
+                                  medium=job.medium), budget)
+                assert pretrain.pretraining_config() == reproduce.representation_config(
+                    budget, setting)
+                assert pretrain.datasets == ((job.medium,) if uses_medium else ())
 
 
 @pytest.mark.slow
@@ -286,6 +295,7 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
 
 def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     import argparse
+    import json
 
     reproduce = _load_benchmark("reproduce")
     assert reproduce.parse_overrides(["bc.lr=1e-5", "bc.batch_size=32"]) == {
@@ -309,7 +319,7 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     assert [job.seed for job in jobs] == [0, 1]
     budget = reproduce.BUDGETS["tiny"]
     # The budget's own override (tiny: batch size 64) stays; --set adds to it.
-    assert reproduce.run_config(jobs[0], budget).algo_config == {"batch_size": 64, "lr": "1e-5"}
+    assert reproduce.run_config(jobs[0], budget).algo_config == {"batch_size": 64, "lr": 1e-5}
     # A finished run made with other overrides is refused, not tabled as this grid's.
     run = Path(jobs[0].out)
     run.mkdir(parents=True)
@@ -319,6 +329,17 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
         reproduce.plan(args({"bc": {"lr": "1e-5"}}), tmp_path)
     # Without --set that run is the grid's own (finished), and seed 1 is left to run.
     assert [(job.seed, job.overrides) for job in reproduce.plan(args({}), tmp_path)] == [(1, ())]
+    # An override is the value it stands for, however it was written (an older run's
+    # config.json holds it as the string given).
+    for written in ("1e-5", "0.00001", 1e-5):
+        (run / "config.json").write_text(json.dumps(
+            {"run": {"algo_config": {"batch_size": 64, "lr": written}}}))
+        assert [job.seed for job in reproduce.plan(args({"bc": {"lr": "1e-05"}}), tmp_path)] == [1]
+    # One of a field the algorithm no longer has is not this grid's.
+    (run / "config.json").write_text(json.dumps(
+        {"run": {"algo_config": {"batch_size": 64, "learning_rate": "1e-5"}}}))
+    with pytest.raises(ValueError, match="learning_rate"):
+        reproduce.plan(args({}), tmp_path)
     # --first-seed adds seeds after those: seeds 3 and 4, none of them finished.
     later = args({})
     later.first_seed = 3
@@ -334,7 +355,7 @@ def test_representation_overrides_reach_the_grid_representations(tmp_path):
     overrides = reproduce.parse_overrides(["representation.steps=0", "reprdice.actor_lr=1e-4"])
     assert overrides == {"representation": {"steps": "0"}, "reprdice": {"actor_lr": "1e-4"}}
     for bad, reason in [("representation.stepz=0", "unknown RepresentationConfig field"),
-                        ("representation.steps=-1", "steps must be at least 0")]:
+                        ("representation.steps=-1", "steps: must be at least 0, got -1")]:
         with pytest.raises(ValueError, match=reason):
             reproduce.parse_overrides([bad])
     tiny = reproduce.BUDGETS["tiny"]

@@ -10,8 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reprdice.cli import main as cli_main
-
 LAB = Path(__file__).resolve().parents[2] / "lab"  # tests/lab/ is two below the repository
 
 
@@ -43,13 +41,24 @@ def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
                                linear_system_episodes(1, 50, seed=3, terminate_first=False)
                                .episode(0)["actions"], atol=1e-6)
     for bad, reason in [("sac", "unknown algorithm 'sac'"), ("bc:lr", "expected FIELD=VALUE"),
-                        ("bc:lrr=1", "unknown BCConfig field")]:
+                        ("bc:lrr=1", "unknown BCConfig field"),
+                        ("bc:representation.steps=10", "bc pre-trains no representation"),
+                        ("reprdice:representation.stepz=10", "did you mean steps"),
+                        ("reprdice:representation.negatives=some",
+                         "negatives: 'some' is not one of")]:
         with pytest.raises(SystemExit):
             toy.main([bad])
         assert reason in capsys.readouterr().err
     with pytest.raises(SystemExit):
         toy.main(["bc", "--steps", "10", "--every", "3"])
     assert "--every must divide --steps" in capsys.readouterr().err
+    # The representation's fields go to the representation ReprValueDICE pre-trains.
+    spec = toy.parse_run("reprdice:dual_steps=2:representation.steps=0:"
+                         "representation.feature_dim=8:representation.hidden=16")
+    assert spec.overrides == {"dual_steps": "2"}
+    config = spec.representation_config()
+    assert (config.steps, config.feature_dim, config.hidden) == (0, 8, (16,))
+    assert toy.parse_run("reprdice").representation_config().steps == 50_000  # its default
 
 
 def test_diagnose_policy_splits_the_error_by_step_and_hands_over_from_the_expert(
@@ -84,12 +93,13 @@ def test_diagnose_policy_splits_the_error_by_step_and_hands_over_from_the_expert
         switch.act(np.zeros((3, 2)))
     assert calls == ["expert", "expert", "policy", "policy"]
 
+    from reprdice.training import ImitateOptions, train
+
     run = tmp_path / "bc"
-    assert cli_main(["train", "--algo", "bc", "--task", "hopper", "--expert-dataset",
-                     str(tiny_expert_dataset), "--steps", "20", "--log-every", "10",
-                     "--checkpoint-every", "20", "--eval-every", "0", "--eval-episodes", "1",
-                     "--set", "hidden=16,16", "--out", str(run), "--quiet"]) == 0
-    capsys.readouterr()
+    train(ImitateOptions(algo="bc", task="hopper", expert_dataset=str(tiny_expert_dataset),
+                         steps=20, log_every=10, checkpoint_every=20, eval_every=0,
+                         eval_episodes=1, algo_config={"hidden": "16,16"}), run)
+    assert diagnose.run_env_options(run) is None  # hopper as it is
     assert diagnose.main([str(run), "--task", "hopper", "--handover", "0", "1000",
                           "--episodes", "2"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -186,3 +196,31 @@ def test_critic_probe_refuses_a_malformed_override(capsys):
     with pytest.raises(SystemExit):
         probe.main(["--task", "hopper", "--representation", "somewhere"])
     assert "--representation needs --algo reprdice" in capsys.readouterr().err
+    for argv in (["--set-representation", "steps=10"],
+                 ["--algo", "reprdice", "--representation", "somewhere",
+                  "--set-representation", "steps=10"]):
+        with pytest.raises(SystemExit):
+            probe.main(["--task", "hopper", *argv])
+        assert "--set-representation needs --algo reprdice without" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        probe.main(["--task", "hopper", "--algo", "reprdice", "--set-representation", "steps"])
+    assert "--set-representation 'steps': expected FIELD=VALUE" in capsys.readouterr().err
+    # A value the representation's config refuses is refused before any data is loaded.
+    assert probe.main(["--task", "hopper", "--algo", "reprdice",
+                       "--set-representation", "steps=-1"]) == 2
+    assert "critic_probe: steps: must be at least 0, got -1" in capsys.readouterr().err
+
+
+def test_diagnose_policy_reads_the_environment_a_run_trained_on(tmp_path):
+    import json
+
+    diagnose = _load_probe("diagnose_policy")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(
+        {"run": {"task": "go2-walk", "dynamics": "real", "max_episode_steps": 50}}))
+    assert diagnose.run_env_options(run) == {"dynamics": "real", "max_episode_steps": 50}
+    (run / "config.json").write_text(json.dumps(
+        {"run": {"task": "go2-walk", "env_options": {"dynamics": "real"}}}))
+    assert diagnose.run_env_options(run) == {"dynamics": "real"}
+    assert diagnose.run_env_options(tmp_path / "policy.pt") is None  # a bare policy file

@@ -22,12 +22,13 @@ def tiny_data(auxiliary: bool = True) -> ImitationData:
 TINY_CONFIGS: dict[str, dict] = {
     "bc": {"hidden": (32, 32), "batch_size": 32},
     "valuedice": {"hidden": (32, 32), "actor_hidden": (32, 32), "batch_size": 32},
-    "reprdice": {"actor_hidden": (32, 32), "f_hidden": (32, 32), "batch_size": 32,
-                 "repr_feature_dim": 16, "repr_hidden": (32, 32), "repr_steps": 30,
-                 "repr_batch_size": 32},
+    "reprdice": {"actor_hidden": (32, 32), "f_hidden": (32, 32), "batch_size": 32},
     "demodice": {"hidden": (32, 32), "batch_size": 32},
     "dwbc": {"hidden": (32, 32), "batch_size": 32},
 }
+
+# The representation ReprValueDICE's tiny learners pre-train first.
+TINY_REPRESENTATION = {"feature_dim": 16, "hidden": (32, 32), "steps": 30, "batch_size": 32}
 
 # The quantity each algorithm minimises directly; it falls over a short run.
 LOSS_KEYS = {"bc": "bc/nll", "valuedice": "valuedice/dual_loss",
@@ -35,13 +36,18 @@ LOSS_KEYS = {"bc": "bc/nll", "valuedice": "valuedice/dual_loss",
              "dwbc": "dwbc/policy_loss"}
 
 
-def build(name: str, data: ImitationData, seed: int = 0, **overrides):
+def build(name: str, data: ImitationData, seed: int = 0,
+          representation: dict | None = None, **overrides):
     """A tiny learner of ``name``; ReprValueDICE's representation is pre-trained first, with
-    its config's tiny ``repr_*`` fields."""
+    :data:`TINY_REPRESENTATION` and the ``representation`` overrides."""
     from reprdice.algos import make_config
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict
     from reprdice.training.loop import build_learner
     config = make_config(name, {**TINY_CONFIGS[name], **overrides})
-    return build_learner(name, data, config, seed, torch.device("cpu"))
+    pretraining = from_dict(RepresentationConfig, {**TINY_REPRESENTATION, **(representation or {})})
+    return build_learner(name, data, config, seed, torch.device("cpu"),
+                         representation_config=pretraining)
 
 
 def run(learner, updates: int) -> list[dict[str, float]]:

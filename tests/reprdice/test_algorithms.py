@@ -65,7 +65,7 @@ def test_saved_policy_acts_like_the_live_one(name, tmp_path):
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_bfloat16_matrix_products_give_finite_metrics_close_to_float32(name):
     data = tiny_data()
-    extra = {"repr_precision": "bfloat16"} if name == "reprdice" else {}
+    extra = {"representation": {"precision": "bfloat16"}} if name == "reprdice" else {}
     low = run(build(name, data, precision="bfloat16", **extra), 5)
     full = run(build(name, data), 5)
     assert all(math.isfinite(v) for record in low for v in record.values())
@@ -94,9 +94,13 @@ def test_bfloat16_warns_once_on_a_cpu_that_would_emulate_it(native, monkeypatch)
 
 def test_config_mistakes_are_reported_when_the_config_is_built():
     from reprdice.algos import make_config
-    for bad in ({"repr_negatives": "random"}, {"repr_precision": "half"}, {"precision": "half"}):
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict
+    for bad in ({"negatives": "random"}, {"precision": "half"}):
         with pytest.raises(ValueError):
-            make_config("reprdice", bad)
+            from_dict(RepresentationConfig, bad)
+    with pytest.raises(ValueError, match="precision: 'half' is not one of float32, bfloat16"):
+        make_config("reprdice", {"precision": "half"})
     # A misspelt field is named with the field it most likely meant, and the known ones.
     with pytest.raises(ValueError, match=r"bc_wieght \(did you mean bc_weight\?\); known: gamma"):
         make_config("valuedice", {"bc_wieght": 1})
@@ -104,12 +108,13 @@ def test_config_mistakes_are_reported_when_the_config_is_built():
         make_config("bc", {"zzz": 1})
     # Hidden widths: at least one layer, each positive; only ReprValueDICE's f_xi may be
     # left out, and from the command line an empty value or "()" says so.
-    for name, field in [("bc", "hidden"), ("dwbc", "hidden"), ("valuedice", "actor_hidden"),
-                        ("reprdice", "repr_hidden")]:
-        with pytest.raises(ValueError, match=f"{field}: needs at least one hidden layer"):
+    for name, field in [("bc", "hidden"), ("dwbc", "hidden"), ("valuedice", "actor_hidden")]:
+        with pytest.raises(ValueError, match=f"{field}: needs at least 1 item"):
             make_config(name, {field: ""})
-        with pytest.raises(ValueError, match=f"{field}: hidden layer widths must be positive"):
+        with pytest.raises(ValueError, match=f"{field}: every item must be at least 1"):
             make_config(name, {field: "64,0"})
+    with pytest.raises(ValueError, match="hidden: needs at least 1 item"):
+        from_dict(RepresentationConfig, {"hidden": "()"})
     assert make_config("reprdice", {"f_hidden": "()"}).f_hidden == ()
     assert make_config("reprdice", {"f_hidden": []}).f_hidden == ()
     assert make_config("reprdice", {"f_hidden": "64,32"}).f_hidden == (64, 32)
@@ -153,14 +158,14 @@ def test_every_config_field_is_described_with_its_real_default(name, cls, fields
 @pytest.mark.parametrize("name, cls, fields", _described_configs(),
                          ids=lambda v: v if isinstance(v, str) else "")
 def test_every_offered_choice_is_accepted_and_nothing_else(name, cls, fields):
-    from reprdice.algos.base import config_from_dict
+    from reprdice.config import from_dict
 
     with_choices = [f for f in fields if f.choices]
     for field in with_choices:
         for choice in field.choices:
-            assert getattr(config_from_dict(cls, {field.name: choice}), field.name) == choice
-        with pytest.raises(ValueError, match=field.name.removeprefix("repr_")):
-            config_from_dict(cls, {field.name: "no-such-choice"})
+            assert getattr(from_dict(cls, {field.name: choice}), field.name) == choice
+        with pytest.raises(ValueError, match=field.name):
+            from_dict(cls, {field.name: "no-such-choice"})
     if name in ("valuedice", "reprdice", "representation"):
         assert any(f.name.endswith("precision") for f in with_choices)
 
@@ -168,13 +173,13 @@ def test_every_offered_choice_is_accepted_and_nothing_else(name, cls, fields):
 def test_attribute_docs_are_read_from_the_class_that_declares_them():
     from dataclasses import dataclass
 
-    from reprdice.algos.base import choice_field, describe_config
+    from reprdice.config import describe, option
 
     @dataclass(frozen=True)
     class Base:
         rate: float = 0.5
         """How fast, see :func:`somewhere` and ``rate``."""
-        mode: str = choice_field("a", ("a", "b"))
+        mode: str = option("a", choices=("a", "b"))
         """Which one (:func:`check_mode`)."""
 
     @dataclass(frozen=True)
@@ -183,10 +188,10 @@ def test_attribute_docs_are_read_from_the_class_that_declares_them():
         """Widths."""
         undocumented: bool = False
 
-    fields = {f.name: f for f in describe_config(Child)}
+    fields = {f.name: f for f in describe(Child)}
     assert fields["rate"].doc == "How fast, see somewhere and rate."
     assert fields["mode"].doc == "Which one." and fields["mode"].choices == ("a", "b")
     assert fields["width"].default == [3, 4] and fields["width"].type == "tuple[int, ...]"
     assert fields["undocumented"].doc == ""
     with pytest.raises(ValueError, match="not one of"):
-        choice_field("c", ("a", "b"))
+        option("c", choices=("a", "b"))

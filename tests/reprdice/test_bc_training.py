@@ -9,7 +9,7 @@ from reprdice.algos.bc import bc_loss
 from reprdice.data import Normalizer
 from reprdice.nets import TanhGaussianActor, orthogonal_regularization, reference_actor
 from reprdice.policies import ActorPolicy
-from reprdice.training import MemorySink, RunConfig, train
+from reprdice.training import ImitateOptions, MemorySink, train
 
 
 def constant_actor(mean: float, log_std: float) -> TanhGaussianActor:
@@ -114,12 +114,13 @@ def test_saved_policy_keeps_its_log_std_squashing(tmp_path):
     del state["actor_config"]["squash_log_std"]
     assert not ActorPolicy.from_state(state).actor.squash_log_std
 
-def tiny_config(out, expert_file, **overrides) -> RunConfig:
-    values = dict(algo="bc", task="hopper", out=str(out), expert_dataset=str(expert_file),
+def tiny_config(out, expert_file, **overrides) -> tuple[ImitateOptions, str]:
+    """A short BC run's options and its run directory, as train(*tiny_config(...)) takes."""
+    values = dict(algo="bc", task="hopper", expert_dataset=str(expert_file),
                   expert_episodes=1, steps=300, seed=3, eval_every=0, eval_episodes=2,
                   log_every=50, checkpoint_every=100, algo_config={"batch_size": 64})
     values.update(overrides)
-    return RunConfig(**values)
+    return ImitateOptions(**values), str(out)
 
 
 def read_metrics(run_dir):
@@ -132,7 +133,7 @@ def without_wall_time(records):
 
 def test_bc_loss_falls_and_run_directory_is_complete(tmp_path, hopper_expert_file):
     out = tmp_path / "run"
-    summary = train(tiny_config(out, hopper_expert_file))
+    summary = train(*tiny_config(out, hopper_expert_file))
     records = [r for r in read_metrics(out) if "bc/nll" in r]
     assert records[-1]["bc/nll"] < records[0]["bc/nll"] - 1.0
     for name in ("config.json", "metrics.jsonl", "policy.pt", "summary.json"):
@@ -149,24 +150,24 @@ def test_bc_loss_falls_and_run_directory_is_complete(tmp_path, hopper_expert_fil
 
 
 def test_same_seed_same_metrics(tmp_path, hopper_expert_file):
-    train(tiny_config(tmp_path / "a", hopper_expert_file, steps=150))
-    train(tiny_config(tmp_path / "b", hopper_expert_file, steps=150))
-    train(tiny_config(tmp_path / "c", hopper_expert_file, steps=150, seed=4))
+    train(*tiny_config(tmp_path / "a", hopper_expert_file, steps=150))
+    train(*tiny_config(tmp_path / "b", hopper_expert_file, steps=150))
+    train(*tiny_config(tmp_path / "c", hopper_expert_file, steps=150, seed=4))
     a, b, c = (without_wall_time(read_metrics(tmp_path / n)) for n in "abc")
     assert a == b
     assert a != c
 
 
 def test_resumed_run_reproduces_an_uninterrupted_one(tmp_path, hopper_expert_file):
-    train(tiny_config(tmp_path / "whole", hopper_expert_file))
+    train(*tiny_config(tmp_path / "whole", hopper_expert_file))
     interrupted = tiny_config(tmp_path / "resumed", hopper_expert_file)
-    partial = train(interrupted, stop_after=200)
+    partial = train(*interrupted, stop_after=200)
     assert partial == {"finished": False, "steps": 200}
     assert (tmp_path / "resumed" / "checkpoint.pt").exists()
     # An interrupted process may have logged past its last checkpoint; resuming drops that.
     with open(tmp_path / "resumed" / "metrics.jsonl", "a") as f:
         f.write(json.dumps({"step": 250, "bc/nll": 123.0}) + "\n")
-    train(interrupted)
+    train(*interrupted)
     assert without_wall_time(read_metrics(tmp_path / "whole")) == \
         without_wall_time(read_metrics(tmp_path / "resumed"))
     whole = json.loads((tmp_path / "whole" / "summary.json").read_text())
@@ -175,7 +176,7 @@ def test_resumed_run_reproduces_an_uninterrupted_one(tmp_path, hopper_expert_fil
 
 
 def test_saved_policy_gives_the_same_actions(tmp_path, hopper_expert_file):
-    train(tiny_config(tmp_path / "run", hopper_expert_file, steps=100))
+    train(*tiny_config(tmp_path / "run", hopper_expert_file, steps=100))
     policy = ActorPolicy.load(tmp_path / "run" / "policy.pt")
     copy = ActorPolicy.load(tmp_path / "run" / "policy.pt")
     obs = np.random.default_rng(0).normal(size=(5, 11)).astype(np.float32)
@@ -186,7 +187,7 @@ def test_saved_policy_gives_the_same_actions(tmp_path, hopper_expert_file):
 
 def test_sink_receives_training_and_evaluation_records(tmp_path, hopper_expert_file):
     sink = MemorySink()
-    train(tiny_config(tmp_path / "run", hopper_expert_file, steps=100, eval_every=100), sink=sink)
+    train(*tiny_config(tmp_path / "run", hopper_expert_file, steps=100, eval_every=100), sink=sink)
     assert any("bc/nll" in r for r in sink.records)
     evals = [r for r in sink.records if "eval/return_mean" in r]
     assert len(evals) == 1 and evals[0]["step"] == 100
@@ -195,15 +196,15 @@ def test_sink_receives_training_and_evaluation_records(tmp_path, hopper_expert_f
 def test_run_directory_clash_and_bad_options_are_refused(tmp_path, hopper_expert_file):
     from reprdice.training import RunError
 
-    train(tiny_config(tmp_path / "run", hopper_expert_file, steps=50))
+    train(*tiny_config(tmp_path / "run", hopper_expert_file, steps=50))
     with pytest.raises(RunError, match="already holds a run"):
-        train(tiny_config(tmp_path / "run", hopper_expert_file, steps=50))
-    with pytest.raises(RunError, match="multiple of log_every"):
-        train(tiny_config(tmp_path / "x", hopper_expert_file, checkpoint_every=75))
+        train(*tiny_config(tmp_path / "run", hopper_expert_file, steps=50))
+    with pytest.raises(ValueError, match="checkpoint_every: must be a multiple of log_every"):
+        train(*tiny_config(tmp_path / "x", hopper_expert_file, checkpoint_every=75))
     with pytest.raises(ValueError, match="unknown BCConfig field"):
-        train(tiny_config(tmp_path / "y", hopper_expert_file, algo_config={"learning_rate": 1}))
+        train(*tiny_config(tmp_path / "y", hopper_expert_file, algo_config={"learning_rate": 1}))
     with pytest.raises(ValueError, match="expects 17"):
-        train(tiny_config(tmp_path / "z", hopper_expert_file, task="walker2d"))
+        train(*tiny_config(tmp_path / "z", hopper_expert_file, task="walker2d"))
 
 
 def test_action_error_is_the_mean_squared_gap_to_the_given_actions():
@@ -240,7 +241,7 @@ def test_held_out_expert_episodes_follow_the_imitated_ones(hopper_expert_file):
 def test_evaluations_log_the_action_error_on_demos_and_held_out_episodes(tmp_path,
                                                                           hopper_expert_file):
     out = tmp_path / "run"
-    summary = train(tiny_config(out, hopper_expert_file, eval_every=100))
+    summary = train(*tiny_config(out, hopper_expert_file, eval_every=100))
     evals = [r for r in read_metrics(out) if "eval/return_mean" in r]
     assert [r["step"] for r in evals] == [100, 200, 300]
     demos = [r["eval/action_mse_demos"] for r in evals]
@@ -249,7 +250,7 @@ def test_evaluations_log_the_action_error_on_demos_and_held_out_episodes(tmp_pat
     assert all(h > d for h, d in zip(held_out, demos))  # and fits unseen states less well
     assert summary["action_mse_demos"] == demos[-1]
     assert summary["action_mse_held_out"] == held_out[-1]
-    every = train(tiny_config(tmp_path / "all", hopper_expert_file, expert_episodes=3, steps=50))
+    every = train(*tiny_config(tmp_path / "all", hopper_expert_file, expert_episodes=3, steps=50))
     assert "action_mse_demos" in every and "action_mse_held_out" not in every
 
 
@@ -275,7 +276,7 @@ def test_checkpoints_log_the_action_error_when_no_evaluation_falls_on_them(tmp_p
                                                                            hopper_expert_file):
     # Evaluated at the end only (eval_every=0), checkpointed every 100 updates.
     out = tmp_path / "run"
-    summary = train(tiny_config(out, hopper_expert_file))
+    summary = train(*tiny_config(out, hopper_expert_file))
     records = read_metrics(out)
     fits = [r for r in records if "eval/action_mse_demos" in r]
     assert [r["step"] for r in fits] == [100, 200, 300]
@@ -284,6 +285,6 @@ def test_checkpoints_log_the_action_error_when_no_evaluation_falls_on_them(tmp_p
     assert summary["action_mse_demos"] == fits[-1]["eval/action_mse_demos"]
     # Where an evaluation falls on a checkpoint, the errors are logged once, with it.
     out = tmp_path / "evaluated"
-    train(tiny_config(out, hopper_expert_file, eval_every=200))
+    train(*tiny_config(out, hopper_expert_file, eval_every=200))
     steps = [r["step"] for r in read_metrics(out) if "eval/action_mse_demos" in r]
     assert steps == [100, 200, 300]

@@ -136,3 +136,31 @@ def test_algos_refuses_an_unknown_name_in_one_line():
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "'sac'" in result.stderr
+
+
+def test_outputs_that_cannot_be_written_are_one_line_and_leave_nothing(tmp_path, capsys):
+    src = tmp_path / "vd.npz"
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(10, 11)).astype(np.float32)
+    np.savez(src, states=states, actions=rng.uniform(-1, 1, (10, 3)),
+             next_states=np.roll(states, -1, axis=0), dones=np.zeros(10))
+    existing_dir = tmp_path / "a-directory"
+    existing_dir.mkdir()
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a directory")
+    for out, says in ((existing_dir, "is a directory"), (a_file / "x.npz", "is a file")):
+        assert main(["import", "--format", "valuedice", str(src), "--task", "hopper",
+                     "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    assert sorted(p.name for p in existing_dir.iterdir()) == []
+    # A run directory that is a file, and a bad option, leave no run directory behind.
+    assert main(["train", "--algo", "bc", "--task", "hopper", "--steps", "10",
+                 "--out", str(a_file)]) == 2
+    assert "is a file, not a run directory" in capsys.readouterr().err
+    assert a_file.read_text() == "not a directory"
+    assert main(["train", "--algo", "bc", "--task", "hopper", "--set", "lr=-1",
+                 "--out", str(tmp_path / "never")]) == 2
+    assert capsys.readouterr().err.strip() == ("reprdice train: error: --set lr: must be "
+                                               "greater than 0, got -1")
+    assert not (tmp_path / "never").exists()

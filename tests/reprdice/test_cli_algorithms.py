@@ -58,7 +58,7 @@ def test_pretrain_then_train_reprdice_reusing_the_artifact(files, capsys):
                  "--steps", "20", "--log-every", "10", "--checkpoint-every", "15",
                  "--out", f"{files['tmp']}/rep2", "--quiet"]) == 2
     error = capsys.readouterr().err
-    assert "--checkpoint-every (15) must be a multiple of --log-every (10)" in error
+    assert "--checkpoint-every: must be a multiple of log_every (10), got 15" in error
     assert "Traceback" not in error and not Path(files["tmp"], "rep2").exists()
     # --steps 0: the untrained phi, mu (an ablation's control), with its diagnostics.
     assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"],
@@ -82,15 +82,15 @@ def test_every_algorithm_trains_from_the_cli_with_auxiliary_data(files, algo, ca
 def test_a_representation_pretrained_inline_is_saved_with_the_run_and_reusable(files):
     import torch
 
-    from reprdice.algos import make_config
     from reprdice.algos.representation_artifact import Representation
-    from reprdice.training import RunConfig
+    from reprdice.config import from_dict
+    from reprdice.training import ImitateOptions
     from reprdice.training.loop import load_run_data
     from reprdice.training.pretraining import pretrain
 
     run, tiny = f"{files['tmp']}/inline", ["--set", "actor_hidden=32,32", "--set", "f_hidden=32,32"]
-    inline = ["--set", "repr_feature_dim=16", "--set", "repr_hidden=32,32", "--set",
-              "repr_steps=20", "--set", "repr_batch_size=32", "--set", "repr_negatives=all"]
+    inline = [f"--set-representation={field}" for field in (
+        "feature_dim=16", "hidden=32,32", "steps=20", "batch_size=32", "negatives=all")]
     assert _train(files, "reprdice", run, "--aux-dataset", files["aux"], *tiny, *inline) == 0
     summary = json.loads(Path(run, "summary.json").read_text())
     assert summary["representation"] == f"{run}/representation"
@@ -99,9 +99,8 @@ def test_a_representation_pretrained_inline_is_saved_with_the_run_and_reusable(f
     assert saved.provenance["aux_datasets"] == [files["aux"]]
     # The run's own phi and mu: pre-training again from the run's config (same seed, same
     # data) gives tensors equal to the saved ones.
-    run_config = RunConfig(**json.loads(Path(run, "config.json").read_text())["run"])
-    algo_config = make_config(run_config.algo, run_config.algo_config)
-    original = pretrain(load_run_data(run_config), algo_config.representation_config,
+    run_config = from_dict(ImitateOptions, json.loads(Path(run, "config.json").read_text())["run"])
+    original = pretrain(load_run_data(run_config), run_config.pretraining_config(),
                         seed=run_config.seed)
     for name, tensor in original.nets.state_dict().items():
         assert torch.equal(tensor, saved.nets.state_dict()[name]), name
@@ -128,31 +127,33 @@ class _StopAt:
 
 
 def test_a_run_stopped_during_its_inline_pretraining_resumes_it(files):
-    from reprdice.training import RunConfig, train
+    from reprdice.training import ImitateOptions, train
     from reprdice.training.loop import RunError
 
-    algo_config = {"actor_hidden": (32, 32), "f_hidden": (32, 32), "repr_feature_dim": 16,
-                   "repr_hidden": (32, 32), "repr_steps": 40, "repr_batch_size": 32}
+    algo_config = {"actor_hidden": (32, 32), "f_hidden": (32, 32)}
+    representation_config = {"feature_dim": 16, "hidden": (32, 32), "steps": 40,
+                             "batch_size": 32}
 
-    def config(out: str, **changes) -> RunConfig:
-        return RunConfig(**{"algo": "reprdice", "task": "hopper", "expert_dataset": files["expert"],
-                            "steps": 4, "log_every": 10, "checkpoint_every": 10, "eval_every": 0,
-                            "eval_episodes": 1, "out": out, "algo_config": algo_config,
-                            **changes})
+    def config(out: str, **changes) -> tuple[ImitateOptions, str]:
+        return ImitateOptions(**{
+            "algo": "reprdice", "task": "hopper", "expert_dataset": files["expert"],
+            "steps": 4, "log_every": 10, "checkpoint_every": 10, "eval_every": 0,
+            "eval_episodes": 1, "algo_config": algo_config,
+            "representation_config": representation_config, **changes}), out
 
-    whole = train(config(f"{files['tmp']}/whole"))
+    whole = train(*config(f"{files['tmp']}/whole"))
     out = f"{files['tmp']}/stopped"
     stopper = _StopAt(30)
     with pytest.raises(KeyboardInterrupt):
-        train(config(out), pretrain_sink=stopper)
+        train(*config(out), pretrain_sink=stopper)
     assert [step for step, _ in stopper.records] == [10, 20]  # the pre-training's own records
     assert Path(out, "representation", "checkpoint.pt").exists()  # from update 20
     assert not Path(out, "metrics.jsonl").exists()  # no imitation update yet
     # Another run's settings may not take the stopped pre-training over...
     with pytest.raises(RunError, match="holds a different run"):
-        train(config(out, seed=1))
+        train(*config(out, seed=1))
     # ...the same run resumes it from update 20 and ends where the uninterrupted one does.
-    resumed = train(config(out))
+    resumed = train(*config(out))
     for name in ("representation/metrics.jsonl", "metrics.jsonl"):
         assert (_without_wall_time(Path(out, name))
                 == _without_wall_time(Path(files["tmp"], "whole", name))), name
@@ -161,7 +162,7 @@ def test_a_run_stopped_during_its_inline_pretraining_resumes_it(files):
     # Stopped after its pre-training and before its first checkpoint, a run keeps the
     # finished pre-training and starts its updates again.
     Path(out, "summary.json").unlink()
-    assert train(config(out))["return_mean"] == whole["return_mean"]
+    assert train(*config(out))["return_mean"] == whole["return_mean"]
 
 
 def _without_wall_time(path: Path) -> list[dict]:
@@ -179,7 +180,7 @@ def test_mistakes_end_in_one_line(files, capsys):
     assert "not a representation artifact" in capsys.readouterr().err
     assert main(["pretrain", "--task", "hopper", "--expert-dataset", files["expert"], "--steps",
                  "2", "--out", f"{files['tmp']}/d", "--set", "negatives=random", "--quiet"]) == 2
-    assert "negatives must be one of" in capsys.readouterr().err
+    assert "--set negatives: 'random' is not one of expert, all" in capsys.readouterr().err
 
 
 def test_eval_refuses_a_policy_of_another_observation_size(tmp_path, capsys):
@@ -199,16 +200,16 @@ def test_eval_refuses_a_policy_of_another_observation_size(tmp_path, capsys):
 
 def test_the_wall_time_of_a_run_counts_its_inline_pretraining(files):
     from reprdice.algos.representation_artifact import Representation
-    from reprdice.training import RunConfig, train
-
-    algo_config = {"actor_hidden": (32, 32), "f_hidden": (32, 32), "repr_feature_dim": 16,
-                   "repr_hidden": (32, 32), "repr_steps": 200, "repr_batch_size": 32}
+    from reprdice.training import ImitateOptions, train
 
     def run(out: str, **options):
-        config = RunConfig(algo="reprdice", task="hopper", expert_dataset=files["expert"],
-                           steps=2, log_every=1, checkpoint_every=2, eval_every=0,
-                           eval_episodes=1, out=out, algo_config=algo_config)
-        return train(config, **options)
+        config = ImitateOptions(algo="reprdice", task="hopper", expert_dataset=files["expert"],
+                                steps=2, log_every=1, checkpoint_every=2, eval_every=0,
+                                eval_episodes=1,
+                                algo_config={"actor_hidden": (32, 32), "f_hidden": (32, 32)},
+                                representation_config={"feature_dim": 16, "hidden": (32, 32),
+                                                       "steps": 200, "batch_size": 32})
+        return train(config, out, **options)
 
     for name, stop_after in (("straight", None), ("resumed", 1)):
         out = f"{files['tmp']}/{name}"

@@ -243,7 +243,7 @@ def _dual_optimizer(learner) -> torch.optim.Optimizer:
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_alternating_update_replays_the_actions_and_steps_the_policy_on_the_new_dual(name):
-    with pytest.raises(ValueError, match="update_order must be one of simultaneous, alternating"):
+    with pytest.raises(ValueError, match="update_order: .* is not one of simultaneous, alternating"):
         _dice_learner(name, update_order="interleaved")
     learners = {order: _dice_learner(name, update_order=order)
                 for order in ("simultaneous", "alternating")}
@@ -273,7 +273,7 @@ def test_alternating_update_replays_the_actions_and_steps_the_policy_on_the_new_
 @pytest.mark.parametrize("update_order", ["simultaneous", "alternating"])
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_several_dual_steps_are_consecutive_dual_steps_on_consecutive_batches(name, update_order):
-    with pytest.raises(ValueError, match="dual_steps must be >= 1"):
+    with pytest.raises(ValueError, match="dual_steps: must be at least 1"):
         _dice_learner(name, dual_steps=0)
     # With a policy that cannot move, one update of 3 dual steps is 3 updates of one: the
     # same batches in the same order, the same noise, the same Adam steps of the dual.
@@ -555,7 +555,7 @@ def test_dice_learners_pass_their_penalty_target(name, monkeypatch):
         return value
     monkeypatch.setattr(module, "gradient_norm_penalty", spy)
 
-    with pytest.raises(ValueError, match="gradient_penalty_target must be >= 0"):
+    with pytest.raises(ValueError, match="gradient_penalty_target: must be at least 0"):
         _dice_learner(name, gradient_penalty_target=-1.0)
     for target in (1.0, 0.0):
         learner = _dice_learner(name, gradient_penalty_target=target)
@@ -582,7 +582,7 @@ def test_decayed_actor_lr_follows_a_half_cosine_to_zero():
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_decayed_actor_lr_reaches_zero_and_survives_a_checkpoint(name):
-    with pytest.raises(ValueError, match="actor_lr_decay_steps must be >= 0"):
+    with pytest.raises(ValueError, match="actor_lr_decay_steps: must be at least 0"):
         _dice_learner(name, actor_lr_decay_steps=-1)
     learner = _dice_learner(name, actor_lr=1e-3, actor_lr_decay_steps=4)
     lrs = []
@@ -629,7 +629,7 @@ def test_average_into_follows_the_warm_up_then_the_decay():
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_averaged_actor_leaves_training_alone_acts_and_survives_a_checkpoint(name):
     for bad in (-0.1, 1.0):
-        with pytest.raises(ValueError, match="actor_average must be in"):
+        with pytest.raises(ValueError, match="actor_average: must be (at least 0|less than 1)"):
             _dice_learner(name, actor_average=bad)
     plain, averaged = _dice_learner(name), _dice_learner(name, actor_average=0.9)
     assert plain.averaged_actor is None and plain.acting_actor() is plain.actor
@@ -682,7 +682,7 @@ def test_action_anchor_is_the_mean_squared_error_over_real_rows():
 
 @pytest.mark.parametrize("name", ["valuedice", "reprdice"])
 def test_bc_anchor_joins_the_actor_loss_only_and_pulls_the_actor_to_the_expert(name):
-    with pytest.raises(ValueError, match="bc_weight must be >= 0"):
+    with pytest.raises(ValueError, match="bc_weight: must be at least 0"):
         _dice_learner(name, bc_weight=-1.0)
     key = f"{'reprvaluedice' if name == 'reprdice' else 'valuedice'}/action_anchor"
     plain, anchored = _dice_learner(name), _dice_learner(name, bc_weight=100.0)

@@ -128,3 +128,28 @@ def test_no_algorithm_module_is_longer_than_the_limit():
                for path in (LIBRARY / "algos").glob("*.py")}
     assert "repr_valuedice.py" in lengths
     assert {name: n for name, n in lengths.items() if n > ALGORITHM_MODULE_LINES} == {}
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """Every module a file imports by absolute name, anywhere in it (``from a.b import c``
+    counts as a.b and a.b.c)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def test_only_the_command_that_adds_serve_imports_the_cli():
+    # The CLI is a front end derived from the option declarations, like the API: nothing
+    # else builds on it.
+    root = LIBRARY.parent
+    importers = sorted(
+        str(path.relative_to(root))
+        for folder in ("reprdice", "app", "benchmarks", "lab", "scripts")
+        for path in (root / folder).rglob("*.py")
+        if path != LIBRARY / "cli.py" and "reprdice.cli" in _imported_modules(path))
+    assert importers == ["app/cli.py"]

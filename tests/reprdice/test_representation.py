@@ -132,7 +132,7 @@ def test_zero_steps_writes_the_untrained_representation_with_its_diagnostics(tmp
     assert loaded.provenance["steps"] == 0
     for name, value in untrained.nets.state_dict().items():
         torch.testing.assert_close(loaded.nets.state_dict()[name], value)
-    with pytest.raises(ValueError, match="steps must be at least 0"):
+    with pytest.raises(ValueError, match="steps: must be at least 0"):
         RepresentationConfig(steps=-1)
 
 

@@ -7,8 +7,8 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 
 from app.api.deps import SessionDep, SettingsDep
-from app.api.schemas import (DatasetDetail, DatasetList, DatasetOut, RepresentationList,
-                             RepresentationOut)
+from app.api.schemas import (NO_NUL, DatasetDetail, DatasetList, DatasetOut, ErrorOut,
+                             RepresentationList, RepresentationOut)
 from app.services import datasets
 
 router = APIRouter(prefix="/api", tags=["data"])
@@ -20,8 +20,9 @@ def list_datasets(settings: SettingsDep) -> DatasetList:
 
 
 @router.get("/datasets/detail", response_model=DatasetDetail,
-            responses={404: {"description": "no such dataset"}})
-def dataset_detail(settings: SettingsDep, path: Annotated[str, Query()]) -> DatasetDetail:
+            responses={404: {"model": ErrorOut, "description": "no such dataset"}})
+def dataset_detail(settings: SettingsDep,
+                   path: Annotated[str, Query(max_length=4096, pattern=NO_NUL)]) -> DatasetDetail:
     try:
         return DatasetDetail(**datasets.dataset_detail(settings, path))
     except FileNotFoundError:

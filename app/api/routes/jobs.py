@@ -4,20 +4,29 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Request, Response
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse
+from pydantic import Field
 
-from app.api.deps import JobListCacheDep, SchedulerDep, SessionDep, SettingsDep
-from app.api.schemas import (ArtifactList, ArtifactOut, JobCreate, JobCreated, JobList,
-                             JobOut, LogTail, TagsUpdate)
+from app.api.deps import (JobListCacheDep, SchedulerDep, SessionDep, SettingsDep, WriterDep,
+                          submission_client)
+from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ArtifactList, ArtifactOut, ErrorOut, JobCreate,
+                             JobCreated, JobList, JobOut, LogTail, TagsUpdate)
 from app.jobs.kinds import ConfigError
-from app.services import artifacts, jobs
+from app.services import artifacts, jobs, submissions
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
-NOT_FOUND = {404: {"description": "no such job"}}
+JobIdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+JobIdItem = Annotated[int, Field(ge=1, le=MAX_ID)]
+Word = Annotated[str | None, Query(max_length=200, pattern=NO_NUL)]
+NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
+TOO_MANY = {429: {"model": ErrorOut, "description": "over the submission rate or the queue "
+                                                   "limits; Retry-After says when to retry"}}
+# The list shows the start of an error; the job's own page shows all of it.
+LIST_ERROR_CHARS = 1000
 
 
 def _job_or_404(session, job_id: int):
@@ -27,13 +36,16 @@ def _job_or_404(session, job_id: int):
         raise HTTPException(404, str(error)) from None
 
 
-@router.post("", response_model=JobCreated, status_code=201)
-def submit_job(body: JobCreate, session: SessionDep, settings: SettingsDep,
-               scheduler: SchedulerDep, cache: JobListCacheDep) -> JobCreated:
+@router.post("", response_model=JobCreated, status_code=201,
+             responses={**TOO_MANY, **BAD_BODY})
+def submit_job(body: JobCreate, request: Request, session: SessionDep, settings: SettingsDep,
+               scheduler: SchedulerDep, cache: JobListCacheDep, user: WriterDep) -> JobCreated:
+    request.app.state.submission_rate.hit(submission_client(request, user))
     try:
-        job = jobs.create_job(session, settings=settings, kind=body.kind, config=body.config,
-                              name=body.name, tags=body.tags, after_id=body.after_id,
-                              parent_id=body.parent_id)
+        job = submissions.launch_job(session, settings=settings, user=user.name,
+                                     kind=body.kind, config=body.config, name=body.name,
+                                     tags=body.tags, after_id=body.after_id,
+                                     parent_id=body.parent_id)
     except ConfigError as error:
         raise RequestValidationError([{**e, "loc": ["body", *e["loc"]]}
                                       for e in error.errors]) from None
@@ -48,14 +60,17 @@ def submit_job(body: JobCreate, session: SessionDep, settings: SettingsDep,
 
 @router.get("", response_model=JobList)
 async def list_jobs(request: Request,
-                    status: Annotated[str | None, Query(description="comma-separated states")] = None,
-                    kind: str | None = None, algo: str | None = None, task: str | None = None,
-                    tag: str | None = None, q: Annotated[str | None, Query(max_length=200)] = None,
-                    ids: Annotated[list[int] | None, Query()] = None,
-                    parent_id: int | None = None,
-                    sort: Annotated[str, Query(description="column, '-' for descending")] = "-id",
+                    status: Annotated[str | None, Query(max_length=200, pattern=NO_NUL,
+                                                        description="comma-separated states")] = None,
+                    kind: Word = None, algo: Word = None, task: Word = None,
+                    tag: Word = None, q: Word = None,
+                    ids: Annotated[list[JobIdItem] | None,
+                                   Query(max_length=1000)] = None,
+                    parent_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
+                    sort: Annotated[str, Query(max_length=64, pattern=NO_NUL,
+                                               description="column, '-' for descending")] = "-id",
                     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                    offset: Annotated[int, Query(ge=0)] = 0) -> Response:
+                    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> Response:
     # Every open dashboard polls this list; answers are served from a cache that the jobs
     # table's changes invalidate (see app.services.cache), as bytes already validated
     # against JobList.
@@ -65,8 +80,11 @@ async def list_jobs(request: Request,
                                           task=task, tag=tag, q=q, ids=ids,
                                           parent_id=parent_id, sort=sort, limit=limit,
                                           offset=offset)
-            return JobList(items=[JobOut.model_validate(j) for j in items],
-                           total=total).model_dump_json().encode()
+            listed = [JobOut.model_validate(j) for j in items]
+            for job in listed:
+                if job.error is not None:
+                    job.error = job.error[:LIST_ERROR_CHARS]
+            return JobList(items=listed, total=total).model_dump_json().encode()
 
     cache = request.app.state.job_list_cache
     key = str(request.url.query)
@@ -78,13 +96,13 @@ async def list_jobs(request: Request,
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=NOT_FOUND)
-def get_job(job_id: int, session: SessionDep) -> JobOut:
+def get_job(job_id: JobIdPath, session: SessionDep) -> JobOut:
     return JobOut.model_validate(_job_or_404(session, job_id))
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses=NOT_FOUND)
-def cancel_job(job_id: int, session: SessionDep, scheduler: SchedulerDep,
-               cache: JobListCacheDep) -> JobOut:
+def cancel_job(job_id: JobIdPath, session: SessionDep, scheduler: SchedulerDep,
+               cache: JobListCacheDep, user: WriterDep) -> JobOut:
     _job_or_404(session, job_id)
     session.commit()
     scheduler.cancel(job_id)
@@ -94,12 +112,13 @@ def cancel_job(job_id: int, session: SessionDep, scheduler: SchedulerDep,
 
 
 @router.post("/{job_id}/retry", response_model=JobOut,
-             responses={**NOT_FOUND, 409: {"description": "job is not failed or cancelled"}})
-def retry_job(job_id: int, session: SessionDep, scheduler: SchedulerDep,
-              cache: JobListCacheDep) -> JobOut:
+             responses={**NOT_FOUND, **TOO_MANY,
+                        409: {"model": ErrorOut, "description": "job is not failed or cancelled"}})
+def retry_job(job_id: JobIdPath, session: SessionDep, settings: SettingsDep,
+              scheduler: SchedulerDep, cache: JobListCacheDep, user: WriterDep) -> JobOut:
     _job_or_404(session, job_id)
     try:
-        job = jobs.retry_job(session, job_id)
+        job = submissions.requeue_job(session, settings=settings, user=user.name, job_id=job_id)
     except jobs.Conflict as error:
         raise HTTPException(409, str(error)) from None
     session.commit()
@@ -108,10 +127,12 @@ def retry_job(job_id: int, session: SessionDep, scheduler: SchedulerDep,
     return JobOut.model_validate(job)
 
 
-@router.put("/{job_id}/tags", response_model=JobOut, responses=NOT_FOUND)
-def set_tags(job_id: int, body: TagsUpdate, session: SessionDep,
-             cache: JobListCacheDep) -> JobOut:
+@router.put("/{job_id}/tags", response_model=JobOut, responses={**NOT_FOUND, **BAD_BODY})
+def set_tags(job_id: JobIdPath, body: TagsUpdate, session: SessionDep, settings: SettingsDep,
+             cache: JobListCacheDep, user: WriterDep) -> JobOut:
     _job_or_404(session, job_id)
+    if errors := submissions.tag_errors(settings, body.tags):
+        raise RequestValidationError([{**e, "loc": ["body", *e["loc"]]} for e in errors])
     job = JobOut.model_validate(jobs.set_tags(session, job_id, body.tags))
     session.commit()
     cache.invalidate()
@@ -119,8 +140,10 @@ def set_tags(job_id: int, body: TagsUpdate, session: SessionDep,
 
 
 @router.delete("/{job_id}", response_model=JobCreated,
-               responses={**NOT_FOUND, 409: {"description": "job is queued or running"}})
-def delete_job(job_id: int, session: SessionDep, cache: JobListCacheDep) -> JobCreated:
+               responses={**NOT_FOUND,
+                          409: {"model": ErrorOut, "description": "job is queued or running"}})
+def delete_job(job_id: JobIdPath, session: SessionDep, cache: JobListCacheDep,
+               user: WriterDep) -> JobCreated:
     _job_or_404(session, job_id)
     try:
         jobs.delete_job(session, job_id)
@@ -132,9 +155,9 @@ def delete_job(job_id: int, session: SessionDep, cache: JobListCacheDep) -> JobC
 
 
 @router.get("/{job_id}/logs", response_model=LogTail, responses=NOT_FOUND)
-def job_logs(job_id: int, session: SessionDep,
-             offset: Annotated[int | None, Query(ge=0, description="byte offset to read "
-                                                 "from; default: the tail")] = None,
+def job_logs(job_id: JobIdPath, session: SessionDep,
+             offset: Annotated[int | None, Query(ge=0, le=MAX_ID, description="byte offset to "
+                                                 "read from; default: the tail")] = None,
              max_bytes: Annotated[int, Query(ge=1, le=1_000_000)] = 64_000) -> LogTail:
     text, size, start = jobs.tail_log(_job_or_404(session, job_id), offset=offset,
                                       max_bytes=max_bytes)
@@ -142,20 +165,23 @@ def job_logs(job_id: int, session: SessionDep,
 
 
 @router.get("/{job_id}/artifacts", response_model=ArtifactList, responses=NOT_FOUND)
-def list_artifacts(job_id: int, session: SessionDep) -> ArtifactList:
+def list_artifacts(job_id: JobIdPath, session: SessionDep,
+                   settings: SettingsDep) -> ArtifactList:
     job = _job_or_404(session, job_id)
     return ArtifactList(items=[
-        ArtifactOut(path=name, size=path.stat().st_size, kind=artifacts.artifact_kind(path),
+        ArtifactOut(path=name, size=size, kind=artifacts.artifact_kind(path),
                     url=f"/api/jobs/{job_id}/artifacts/{name}")
-        for name, path in artifacts.list_artifacts(job)])
+        for name, path, size in artifacts.list_artifacts(job, settings.allowed_roots())])
 
 
 @router.get("/{job_id}/artifacts/{name:path}", response_class=FileResponse,
             responses={**NOT_FOUND, 200: {"content": {"application/octet-stream": {}}}})
-def download_artifact(job_id: int, name: str, session: SessionDep) -> FileResponse:
+def download_artifact(job_id: JobIdPath,
+                      name: Annotated[str, Path(max_length=1000, pattern=NO_NUL)],
+                      session: SessionDep, settings: SettingsDep) -> FileResponse:
     job = _job_or_404(session, job_id)
     try:
-        path = artifacts.resolve_artifact(job, name)
+        path = artifacts.resolve_artifact(job, name, settings.allowed_roots())
     except FileNotFoundError:
         raise HTTPException(404, f"job {job_id} has no artifact {name!r}") from None
     media = artifacts.media_type(path)

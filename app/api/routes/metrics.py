@@ -5,17 +5,24 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi import APIRouter, HTTPException, Path, Query, Response
+from pydantic import Field
 
-from app.api.deps import EngineDep, SessionDep
-from app.api.schemas import IngestOut, MetricKeysOut, MetricPoints, MetricsOut, SeriesOut
+from app.api.deps import EngineDep, SessionDep, WriterDep
+from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ErrorOut, IngestOut, MetricKeysOut, MetricPoints,
+                             MetricsOut, SeriesOut)
 from app.services import jobs, metrics
 
 router = APIRouter(prefix="/api", tags=["metrics"])
 
+JobIdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+JobIds = Annotated[list[Annotated[int, Field(ge=1, le=MAX_ID)]],
+                   Query(min_length=1, max_length=500)]
 MaxPoints = Annotated[int | None, Query(ge=4, le=1_000_000,
                                         description="downsample each curve to this many points")]
-Keys = Annotated[list[str] | None, Query(description="metric names; default all")]
+Keys = Annotated[list[Annotated[str, Field(max_length=200, pattern=NO_NUL)]] | None,
+                 Query(max_length=200, description="metric names; default all")]
+NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
 
 
 def _series_response(series: list[metrics.Series]) -> Response:
@@ -29,9 +36,8 @@ def _series_response(series: list[metrics.Series]) -> Response:
     return Response(body.model_dump_json(), media_type="application/json")
 
 
-@router.get("/jobs/{job_id}/metrics", response_model=MetricsOut,
-            responses={404: {"description": "no such job"}})
-def job_metrics(job_id: int, session: SessionDep, engine: EngineDep, keys: Keys = None,
+@router.get("/jobs/{job_id}/metrics", response_model=MetricsOut, responses=NOT_FOUND)
+def job_metrics(job_id: JobIdPath, session: SessionDep, engine: EngineDep, keys: Keys = None,
                 max_points: MaxPoints = None, wall_time: bool = False) -> Response:
     try:
         series = metrics.job_series(session, engine, job_id, keys, max_points,
@@ -42,24 +48,21 @@ def job_metrics(job_id: int, session: SessionDep, engine: EngineDep, keys: Keys 
 
 
 @router.get("/metrics", response_model=MetricsOut)
-def metrics_of_runs(engine: EngineDep, ids: Annotated[list[int], Query(min_length=1,
-                                                                       max_length=500)],
-                    keys: Keys = None, max_points: MaxPoints = None,
+def metrics_of_runs(engine: EngineDep, ids: JobIds, keys: Keys = None, max_points: MaxPoints = None,
                     wall_time: bool = False) -> Response:
     return _series_response(metrics.series(engine, ids, keys, max_points,
                                            with_wall_time=wall_time))
 
 
 @router.get("/metrics/keys", response_model=MetricKeysOut)
-def metric_keys(engine: EngineDep,
-                ids: Annotated[list[int], Query(min_length=1, max_length=500)]) -> MetricKeysOut:
+def metric_keys(engine: EngineDep, ids: JobIds) -> MetricKeysOut:
     return MetricKeysOut(keys=metrics.metric_keys(engine, ids))
 
 
 @router.post("/jobs/{job_id}/metrics", response_model=IngestOut,
-             responses={404: {"description": "no such job"}})
-def ingest_metrics(job_id: int, body: MetricPoints, session: SessionDep,
-                   engine: EngineDep) -> IngestOut:
+             responses={**NOT_FOUND, **BAD_BODY})
+def ingest_metrics(job_id: JobIdPath, body: MetricPoints, session: SessionDep,
+                   engine: EngineDep, user: WriterDep) -> IngestOut:
     """Append a batch of points of a job (steps increasing per key). Like the database
     sink, it assumes one writer per job: the job's own process, local or remote."""
     try:

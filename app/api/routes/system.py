@@ -4,14 +4,16 @@ the one-click demo and live updates by server-sent events."""
 from __future__ import annotations
 
 from collections.abc import AsyncIterable
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Path, Query, Request
 from fastapi.sse import EventSourceResponse
 
 from app import __version__
-from app.api.deps import JobListCacheDep, SchedulerDep, SessionDep, SettingsDep, ViewerDep
-from app.api.schemas import (AlgorithmList, AlgorithmOut, HealthOut, JobCreated, JobEvent,
-                             JobKindList, JobKindOut)
+from app.api.deps import (JobListCacheDep, SchedulerDep, SessionDep, SettingsDep, ViewerDep,
+                          WriterDep, submission_client)
+from app.api.schemas import (NO_NUL, AlgorithmList, AlgorithmOut, ErrorOut, HealthOut,
+                             JobCreated, JobEvent, JobKindList, JobKindOut)
 from app.jobs.kinds import job_kinds
 from app.services import demo as demo_jobs
 from app.services import events as job_events
@@ -54,8 +56,8 @@ def algorithms() -> AlgorithmList:
 
 
 @router.get("/algorithms/{name}", response_model=AlgorithmOut,
-            responses={404: {"description": "no such algorithm"}})
-def algorithm(name: str) -> AlgorithmOut:
+            responses={404: {"model": ErrorOut, "description": "no such algorithm"}})
+def algorithm(name: Annotated[str, Path(max_length=64, pattern=NO_NUL)]) -> AlgorithmOut:
     from reprdice.algos import catalogue
 
     try:
@@ -64,11 +66,14 @@ def algorithm(name: str) -> AlgorithmOut:
         raise HTTPException(404, str(error)) from None
 
 
-@router.post("/demo", response_model=JobCreated, status_code=201)
-def demo(session: SessionDep, settings: SettingsDep, scheduler: SchedulerDep,
-         cache: JobListCacheDep) -> JobCreated:
+@router.post("/demo", response_model=JobCreated, status_code=201,
+             responses={429: {"model": ErrorOut, "description": "over the submission rate or "
+                                                                "the queue limits"}})
+def demo(request: Request, session: SessionDep, settings: SettingsDep,
+         scheduler: SchedulerDep, cache: JobListCacheDep, user: WriterDep) -> JobCreated:
     """Behaviour cloning on one Hopper demonstration, then a rendered rollout of it."""
-    train = demo_jobs.submit_demo(session, settings=settings)
+    request.app.state.submission_rate.hit(submission_client(request, user))
+    train = demo_jobs.submit_demo(session, settings=settings, user=user.name)
     session.commit()
     cache.invalidate()
     scheduler.wake()
@@ -76,7 +81,10 @@ def demo(session: SessionDep, settings: SettingsDep, scheduler: SchedulerDep,
 
 
 @router.get("/events", response_class=EventSourceResponse)
-async def events(request: Request, interval_s: float = 0.5) -> AsyncIterable[JobEvent]:
+async def events(request: Request,
+                 interval_s: Annotated[float, Query(ge=0.1, le=10.0, allow_inf_nan=False,
+                                                    description="seconds between looks")] = 0.5,
+                 ) -> AsyncIterable[JobEvent]:
     """A ``JobEvent`` whenever a job changes (state, progress); the first batch is the
     jobs changed most recently."""
     async for change in job_events.job_changes(request.app.state.sessions,

@@ -1,14 +1,33 @@
-"""The viser inspector: which rollout it shows, and a standalone HTML export of it."""
+"""The viser inspector: which rollout it shows, a standalone HTML export of it, and the
+inspector itself, proxied.
+
+viser listens on a loopback port only and knows nothing of tokens; the browser reaches it
+through ``/viewer/`` here (its page over HTTP, its websocket at ``/viewer``), behind the
+same login as every other page. Proxying, rather than opening viser's port and gating its
+websocket, keeps one origin: the login cookie (SameSite=Strict) reaches the inspector
+unchanged, the Host and Origin checks cover it, and only the app's port needs to be
+reachable (or forwarded).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+import asyncio
+from typing import Annotated
 
-from app.api.deps import SessionDep, ViewerDep
-from app.api.schemas import ViewerLoad, ViewerOut
+from fastapi import APIRouter, Depends, HTTPException, Path, WebSocket
+from fastapi.responses import RedirectResponse, Response
+
+from app.api.deps import SessionDep, ViewerDep, get_principal, principal_of
+from app.api.schemas import BAD_BODY, NO_NUL, ErrorOut, ViewerLoad, ViewerOut
 from app.services import jobs
+from app.services.auth import SESSION_COOKIE
 
 router = APIRouter(prefix="/api/viewer", tags=["viewer"])
+proxy = APIRouter(tags=["viewer"], include_in_schema=False)
+
+NOT_RUNNING = "the inspector is not running (REPRDICE_VIEWER_ENABLED=0)"
+# viser's own limit on one websocket message (a scene can be large).
+MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 
 
 @router.get("", response_model=ViewerOut)
@@ -19,11 +38,13 @@ def viewer_state(viewer: ViewerDep) -> ViewerOut:
 
 
 @router.post("/load", response_model=ViewerOut,
-             responses={404: {"description": "no such job or rollout"},
-                        503: {"description": "inspector not running"}})
+             responses={**BAD_BODY,
+                        404: {"model": ErrorOut, "description": "no such job or rollout"},
+                        409: {"model": ErrorOut, "description": "the inspector is switched "
+                                                                "off on this server"}})
 def load_rollout(body: ViewerLoad, session: SessionDep, viewer: ViewerDep) -> ViewerOut:
-    if viewer is None:
-        raise HTTPException(503, "the inspector is not running (REPRDICE_VIEWER_ENABLED=0)")
+    if viewer is None:  # the server's configuration, not a failure: no 5xx
+        raise HTTPException(409, NOT_RUNNING)
     try:
         job = jobs.get_job(session, body.job_id)
     except jobs.NotFound as error:
@@ -33,3 +54,80 @@ def load_rollout(body: ViewerLoad, session: SessionDep, viewer: ViewerDep) -> Vi
     except FileNotFoundError as error:
         raise HTTPException(404, str(error)) from None
     return ViewerOut(**viewer.state())
+
+
+@proxy.get("/viewer")
+def viewer_page_slash() -> RedirectResponse:
+    # viser's client opens its websocket at its page's URL less the slash: /viewer.
+    return RedirectResponse("/viewer/", status_code=308)
+
+
+@proxy.get("/viewer/{path:path}", dependencies=[Depends(get_principal)])
+async def viewer_page(path: Annotated[str, Path(max_length=1000, pattern=NO_NUL)],
+                      viewer: ViewerDep) -> Response:
+    """viser's client (one HTML file with everything in it), from its loopback port."""
+    if viewer is None:
+        raise HTTPException(503, NOT_RUNNING)
+    import httpx
+
+    async with httpx.AsyncClient(timeout=30) as client:
+        upstream = await client.get(f"http://127.0.0.1:{viewer.port}/{path}")
+    return Response(upstream.content, status_code=upstream.status_code,
+                    media_type=upstream.headers.get("content-type", "application/octet-stream"),
+                    headers={"Cache-Control": "no-store"})
+
+
+@proxy.websocket("/viewer")
+async def viewer_socket(websocket: WebSocket) -> None:
+    """The inspector's websocket, relayed both ways to viser's."""
+    authorization = websocket.headers.get("authorization", "")
+    bearer = authorization[7:] if authorization.lower().startswith("bearer ") else None
+    try:
+        principal_of(websocket.app.state.tokens, bearer, websocket.cookies.get(SESSION_COOKIE))
+    except HTTPException:
+        await websocket.close(code=1008, reason="log in first")
+        return
+    viewer = websocket.app.state.viewer
+    if viewer is None:
+        await websocket.close(code=1011, reason=NOT_RUNNING)
+        return
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    offered = websocket.scope.get("subprotocols") or None
+    async with connect(f"ws://127.0.0.1:{viewer.port}/", subprotocols=offered,
+                       max_size=MAX_MESSAGE_BYTES, compression=None,
+                       open_timeout=10) as upstream:
+        await websocket.accept(subprotocol=upstream.subprotocol)
+
+        async def to_browser() -> None:
+            async for message in upstream:
+                if isinstance(message, bytes):
+                    await websocket.send_bytes(message)
+                else:
+                    await websocket.send_text(message)
+
+        async def to_viser() -> None:
+            while True:
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    return
+                if message.get("bytes") is not None:
+                    await upstream.send(message["bytes"])
+                elif message.get("text") is not None:
+                    await upstream.send(message["text"])
+
+        relays = [asyncio.create_task(to_browser()), asyncio.create_task(to_viser())]
+        try:
+            done, pending = await asyncio.wait(relays, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for task in relays:
+                task.cancel()
+        for task in done:
+            if (error := task.exception()) is not None and \
+                    not isinstance(error, ConnectionClosed):
+                raise error
+    try:
+        await websocket.close()
+    except RuntimeError:  # the browser closed it first
+        pass

@@ -1,13 +1,40 @@
 """Signals to a job's process group (a job's worker leads its own session), shared by the
-executors: wherever the worker runs, cancel ends it and everything it started."""
+executors: wherever the worker runs, cancel ends it and everything it started; and the
+identity of a process (its start time), so that a pid recorded before a crash or a
+reboot is never taken for a job's worker once another process holds it."""
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
 import time
 from pathlib import Path
+
+
+@functools.cache
+def _boot_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return "unknown-boot"
+
+
+def process_start_time(pid: int) -> str | None:
+    """When the process that now holds ``pid`` started, as ``BOOT_ID/TICKS`` (this boot's
+    id, then clock ticks since boot, from /proc); None when no process holds the pid (or
+    /proc is not there to ask). Two processes that ever held one pid differ here."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (OSError, ValueError):
+        return None
+    # Field 22 is the start time; field 2, the command name, may itself hold spaces and
+    # parentheses, so fields are counted from after its closing one (field 3 on).
+    fields = stat.rpartition(")")[2].split()
+    if len(fields) < 20:
+        return None
+    return f"{_boot_id()}/{fields[19]}"
 
 
 def start_worker(argv: list[str], log_path: Path, env: dict[str, str],
