@@ -73,6 +73,8 @@ def run_serve(args: argparse.Namespace) -> None:
         settings = Settings(**{k: v for k, v in given.items() if v is not None})
     except ValidationError as error:
         raise ValueError(settings_error(error)) from None
+    if problem := settings.serving_problem():
+        raise ValueError(problem)
     try:
         executor = make_executor(settings)
     except RuntimeError as error:  # the chosen executor's package is not installed

@@ -72,6 +72,8 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     """The app for ``settings``; ``app.state.tokens.generated`` is the token made for this
     run when none was configured (the CLI prints it)."""
     settings = settings or get_settings()
+    if problem := settings.serving_problem():
+        raise ValueError(problem)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -192,19 +192,20 @@ class Settings(BaseSettings):
             raise ValueError(f"{value!r} is not a rate such as '120/minute'") from None
         return value
 
-    @model_validator(mode="after")
-    def _beyond_loopback_needs_a_token(self) -> "Settings":
+    def serving_problem(self) -> str | None:
+        """Why this server may not serve as configured, in one line, or None: bound beyond
+        loopback, it needs a token (checked when serving, not on every reading of the
+        settings: a job's worker reads them too)."""
         if is_loopback(self.host):
-            return self
+            return None
         if not self.auth:
-            raise ValueError(f"auth: a server bound to {self.host} (beyond loopback) always "
-                             f"requires a token; drop --no-auth / REPRDICE_AUTH=0")
+            return (f"auth: a server bound to {self.host} (beyond loopback) always requires "
+                    f"a token; drop --no-auth / REPRDICE_AUTH=0")
         if not self.tokens and self.token_file is None:
-            raise ValueError(
-                f"host {self.host} is beyond loopback, so the server needs a token first: "
-                f"set REPRDICE_TOKENS=NAME:TOKEN (or --token-file FILE with NAME:TOKEN "
-                f"lines); make a token with {MAKE_A_TOKEN}")
-        return self
+            return (f"host {self.host} is beyond loopback, so the server needs a token first: "
+                    f"set REPRDICE_TOKENS=NAME:TOKEN (or --token-file FILE with NAME:TOKEN "
+                    f"lines); make a token with {MAKE_A_TOKEN}")
+        return None
 
     @model_validator(mode="after")
     def _cluster_needs_a_shared_database(self) -> "Settings":

@@ -22,6 +22,7 @@ It prints the median and the 90th percentile of each, and Ray's median over the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import secrets
 import signal
@@ -78,6 +79,9 @@ def start_ray_head(temp_dir: Path) -> tuple[subprocess.Popen, str, dict[str, str
     deadline = time.monotonic() + 120
     while b"Ray runtime started" not in log.read_bytes():
         if head.poll() is not None or time.monotonic() > deadline:
+            # Whatever the head started is in its process group: none of it outlives this.
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(head.pid, signal.SIGKILL)
             raise SystemExit(f"the Ray head did not start:\n{log.read_text()[-2000:]}")
         time.sleep(0.2)
     return head, f"127.0.0.1:{port}", auth_env

@@ -1,8 +1,11 @@
 """Updates per second of pre-training, ReprValueDICE and ValueDICE at the paper's sizes
 (k = 1024, hidden 256x2, batch 256), on 1 and 2 threads, against a float32 matmul measured in
-the same run.
+the same run; then the seconds of the 20-episode evaluation of each MuJoCo task's shipped
+expert, with the environments stepped as a batch against gymnasium's own per-environment
+step in the same run.
 
     python benchmarks/speed.py [--threads 1 2] [--seconds 5] [--precision float32]
+    python benchmarks/speed.py --algos --eval-tasks hopper ant --eval-rounds 3   # evaluation only
 
 Data: one synthetic 1000-step episode shaped like Hopper (11 observation, 3 action
 features); ReprValueDICE uses a random (untrained) representation, which costs the same.
@@ -34,6 +37,12 @@ The columns:
                theirs 120 / 200 GFLOP/s on 1 / 2 threads)
   3x needs     the share of 'matmul' that 3x the authors' rate would take at this row's
                FLOPs per update: above 100% no float32 code doing these products reaches it
+
+The evaluation table (``--eval-tasks``; none with ``--eval-tasks`` alone): per task and
+thread count, the median over ``--eval-rounds`` interleaved rounds of wall-clock and CPU
+seconds (the whole process's CPU time, so the physics threads count) of
+``evaluate(expert, task)``, batched and through gymnasium's step ("gym step"), and the
+batched path's speed-up in CPU seconds; both paths give the same returns, which it checks.
 """
 
 from __future__ import annotations
@@ -51,6 +60,9 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from reprdice.algos.base import ImitationData
+from reprdice.evaluation.episodes import run_episodes
+from reprdice.evaluation.protocol import EVAL_EPISODES, EVAL_SEED_OFFSET
+from reprdice.experts import load_policy
 from reprdice.algos.repr_valuedice import ReprValueDICE, ReprValueDICEConfig
 from reprdice.algos.representation import RepresentationConfig, make_learner
 from reprdice.algos.representation_artifact import Representation
@@ -60,9 +72,10 @@ from reprdice.nets import DynamicsRepresentation, flush_denormals
 
 # The authors' code, measured once on a 2-core CPU at these sizes: updates/s on 1 and 2
 # threads, and the float32 matmul speed of that machine (GFLOP/s), which "x norm." scales by.
-AUTHORS = {"pretrain": {1: 36.0, 2: 50.0}, "reprdice": {1: 20.0, 2: 26.0},
-           "valuedice": {1: 33.0, 2: 45.0}}
+AUTHORS = {"pretrain": {1: 36.5, 2: 50.0}, "reprdice": {1: 19.7, 2: 26.0},
+           "valuedice": {1: 33.3, 2: 45.0}}
 AUTHORS_MATMUL = {1: 120.0, 2: 200.0}
+EVAL_TASKS = ("hopper", "walker2d", "halfcheetah", "ant")
 
 
 class MatmulFlops(TorchDispatchMode):
@@ -174,6 +187,39 @@ def measure(learner, seconds: float) -> tuple[float, float, float]:
     return updates / wall, updates / cpu, float(counter.flops)
 
 
+def evaluation_seconds(task: str, episodes: int, batched: bool) -> tuple[float, float, float]:
+    """(wall seconds, CPU seconds, mean return) of the evaluation protocol's episodes of the
+    shipped expert; ``batched=False`` steps each environment through gymnasium."""
+    policy = load_policy(task, "expert")
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    records = run_episodes(policy, task, episodes, seed=EVAL_SEED_OFFSET, batched=batched)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    return wall, cpu, float(np.mean([r.episode_return for r in records]))
+
+
+def evaluation_table(tasks: list[str], threads: list[int], episodes: int, rounds: int) -> None:
+    header = (f"{'evaluation':12s} {'thr':>3s} {'episodes':>8s} {'batched s':>9s} {'cpu-s':>6s} "
+              f"{'gym step s':>10s} {'cpu-s':>6s} {'speed-up':>8s} {'return':>9s}")
+    print()
+    print(header)
+    print("-" * len(header))
+    for count in threads:
+        torch.set_num_threads(count)
+        for task in tasks:
+            timings: dict[bool, list[tuple[float, float, float]]] = {True: [], False: []}
+            for _ in range(rounds):  # interleaved, so load drifts hit both paths alike
+                for batched in (False, True):
+                    timings[batched].append(evaluation_seconds(task, episodes, batched))
+            returns = {r for runs in timings.values() for _, _, r in runs}
+            if max(returns) - min(returns) > 1e-6 * max(1.0, abs(max(returns))):
+                raise RuntimeError(f"{task}: batched and gymnasium returns differ: {returns}")
+            wall, cpu = ({b: statistics.median(t[i] for t in timings[b]) for b in timings}
+                         for i in (0, 1))
+            print(f"{task:12s} {count:3d} {episodes:8d} {wall[True]:9.2f} {cpu[True]:6.2f} "
+                  f"{wall[False]:10.2f} {cpu[False]:6.2f} {cpu[False] / cpu[True]:7.2f}x "
+                  f"{timings[True][0][2]:9.1f}", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -184,18 +230,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", nargs="+", default=["float32", "bfloat16"],
                         choices=["float32", "bfloat16"],
                         help="matrix-product precision(s) to measure (default both)")
-    parser.add_argument("--algos", nargs="+", default=None,
-                        help="subset of the rows, by name (default all)")
+    parser.add_argument("--algos", nargs="*", default=None,
+                        help="subset of the rows, by name (default all; none when given alone)")
+    parser.add_argument("--eval-tasks", nargs="*", default=list(EVAL_TASKS),
+                        help="tasks whose evaluation is timed (default the four MuJoCo "
+                             "tasks; none when given alone)")
+    parser.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
+    parser.add_argument("--eval-rounds", type=int, default=1,
+                        help="interleaved rounds per evaluation row (the median is shown)")
     args = parser.parse_args(argv)
     tables = {p: builders(args.feature_dim, (args.hidden, args.hidden), args.batch, p)
               for p in args.precision}
-    names = args.algos or list(tables[args.precision[0]])
+    names = list(tables[args.precision[0]]) if args.algos is None else args.algos
     load = os.getloadavg()[0]
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load average {load:.1f}; "
           f"k={args.feature_dim}, hidden {args.hidden}x2, batch {args.batch}")
     if load > 0.5:
         print("NOTE: other processes are using the CPUs (load average above); wall-clock "
               "rates are contaminated: compare 'x norm.' and upd/cpu-s, which account for it.")
+    if names:
+        update_table(args, tables, names)
+    if args.eval_tasks:
+        print(f"load average {os.getloadavg()[0]:.1f} before the evaluation rows")
+        evaluation_table(args.eval_tasks, args.threads, args.eval_episodes, args.eval_rounds)
+    return 0
+
+
+def update_table(args: argparse.Namespace, tables: dict[str, dict[str, Callable[[], object]]],
+                 names: list[str]) -> None:
     header = (f"{'algorithm':36s} {'precision':9s} {'thr':>3s} {'upd/s':>7s} {'upd/cpu-s':>9s} {'GFLOP/upd':>9s} "
               f"{'GFLOP/s':>7s} {'matmul':>7s} {'share':>6s} {'authors':>7s} {'x authors':>9s} "
               f"{'x norm.':>7s} {'3x needs':>8s}")
@@ -216,7 +278,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:36s} {precision:9s} {threads:3d} {rate:7.1f} {cpu_rate:9.1f} "
                   f"{flops / 1e9:9.2f} {achieved:7.1f} {matmul:7.1f} {achieved / matmul:6.0%} "
                   f"{base if base else '-':>7} {ratio} {normalised} {needed}", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -76,10 +76,12 @@ def _help(spec: Any) -> str:
 
 
 def add_options(parser: argparse.ArgumentParser, cls: type,
-                aliases: dict[str, tuple[str, ...]] | None = None) -> None:
+                aliases: dict[str, tuple[str, ...]] | None = None,
+                all_optional: bool = False) -> None:
     """Add one flag per option of the options dataclass ``cls`` (``steps`` -> ``--steps``,
     or the option's declared ``flag``). Defaults stay the dataclass's: a flag not given is
-    not set, so :func:`options_from_args` leaves the default to the declaration."""
+    not set, so :func:`options_from_args` leaves the default to the declaration.
+    ``all_optional``: no flag is required (a sweep's axes may give the value)."""
     from reprdice.config import describe
 
     for spec in describe(cls):
@@ -97,7 +99,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type,
         elif spec.annotation is bool:
             kwargs.update(action=argparse.BooleanOptionalAction)
         else:
-            kwargs.update(type=_value_type(spec), required=spec.required)
+            kwargs.update(type=_value_type(spec), required=spec.required and not all_optional)
             if spec.choices is not None:
                 kwargs["choices"] = spec.choices
                 if len(spec.choices) > 4:
@@ -106,12 +108,10 @@ def add_options(parser: argparse.ArgumentParser, cls: type,
         parser.add_argument(*flags, **kwargs)
 
 
-def options_from_args(cls: type, args: argparse.Namespace,
-                      flags: dict[str, str] | None = None) -> Any:
-    """The options dataclass ``cls`` from the flags :func:`add_options` added: those given,
-    the declaration's defaults for the rest. A refused value is a ValueError naming its
-    flag (``flags`` maps an option to the flag this command calls it by)."""
-    from reprdice.config import OptionError, convert, describe, parse_assignments
+def values_from_args(cls: type, args: argparse.Namespace) -> dict[str, Any]:
+    """The options of ``cls`` the flags :func:`add_options` added give, as a dict (those
+    not given are left out)."""
+    from reprdice.config import convert, describe, parse_assignments
 
     values = {}
     for spec in describe(cls):
@@ -120,20 +120,36 @@ def options_from_args(cls: type, args: argparse.Namespace,
         value = getattr(args, spec.name)
         origin = typing.get_origin(spec.annotation)
         if origin is dict:
-            value = parse_assignments(value)
+            value = parse_assignments(value, "--" + (spec.constraint.flag or spec.name))
         elif origin is tuple:
             value = convert(spec, list(value))
         values[spec.name] = value
+    return values
+
+
+def _flag_error(cls: type, error: Any, flags: dict[str, str] | None = None) -> ValueError:
+    """An OptionError named as the user typed it: checkpoint_every -> --checkpoint-every,
+    algo_config.lr -> --set lr."""
+    from reprdice.config import describe
+
+    head, _, rest = error.field.partition(".")
+    spec = next((s for s in describe(cls) if s.name == head), None)
+    name = (flags or {}).get(head) or (spec.constraint.flag if spec else None)
+    flag = "--" + (name or head.replace("_", "-"))
+    return ValueError(f"{flag}{' ' + rest if rest else ''}: {error.message}")
+
+
+def options_from_args(cls: type, args: argparse.Namespace,
+                      flags: dict[str, str] | None = None) -> Any:
+    """The options dataclass ``cls`` from the flags :func:`add_options` added: those given,
+    the declaration's defaults for the rest. A refused value is a ValueError naming its
+    flag (``flags`` maps an option to the flag this command calls it by)."""
+    from reprdice.config import OptionError, from_dict
+
     try:
-        return cls(**values)
+        return from_dict(cls, values_from_args(cls, args))
     except OptionError as error:
-        # Named as the user typed it: checkpoint_every -> --checkpoint-every,
-        # algo_config.lr -> --set lr.
-        head, _, rest = error.field.partition(".")
-        spec = next((s for s in describe(cls) if s.name == head), None)
-        name = (flags or {}).get(head) or (spec.constraint.flag if spec else None)
-        flag = "--" + (name or head.replace("_", "-"))
-        raise ValueError(f"{flag}{' ' + rest if rest else ''}: {error.message}") from None
+        raise _flag_error(cls, error, flags) from None
 
 
 def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.ArgumentParser:
@@ -150,10 +166,11 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                              "several threads slow down badly when other processes are busy)")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def command(name: str, options: type | None, help: str, **kwargs: Any) -> argparse.ArgumentParser:
+    def command(name: str, options: type | None, help: str, description: str | None = None,
+                **kwargs: Any) -> argparse.ArgumentParser:
         # The options' docstring, less its "``reprdice NAME``: " lead.
-        description = (" ".join((options.__doc__ or "").split()).split("``: ", 1)[-1]
-                       if options else help)
+        description = description or (" ".join((options.__doc__ or "").split())
+                                       .split("``: ", 1)[-1] if options else help)
         sub = commands.add_parser(name, help=help, description=description)
         if options is not None:
             add_options(sub, options, **kwargs)
@@ -189,6 +206,23 @@ def build_parser(extensions: Sequence[CommandExtension] = ()) -> argparse.Argume
                           "diagnostics), reusable by 'reprdice train --algo reprdice "
                           "--representation DIR'")
     pre.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sweep = command(
+        "sweep", ImitateOptions, "train an imitation policy for every combination of values",
+        description="Train an imitation policy for every combination of the axes' values "
+                    "(the cells), one after the other, and print the table of their scores "
+                    "(end and late normalised score, mean +- std over the seeds). Every "
+                    "option of 'reprdice train' sets what the cells share.",
+        all_optional=True)
+    sweep.add_argument("--axis", nargs="+", action="append", required=True,
+                       metavar="FIELD VALUE",
+                       help="a field and the values it takes, e.g. --axis seed 0 1 2 --axis "
+                            "algo_config.lr 1e-4 3e-4 (a nested field with a dot; a tuple "
+                            "value as 64,64); repeat for more axes")
+    sweep.add_argument("--out", required=True,
+                       help="sweep directory: sweep.json and a run directory per cell; run "
+                            "again, it skips the finished cells and resumes an interrupted one")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bars")
 
     ev = command("eval", EvaluateOptions, "evaluate a policy by the paper's protocol")
     ev.add_argument("--json", action="store_true", help="print JSON")
@@ -282,6 +316,32 @@ def cmd_pretrain(args: argparse.Namespace) -> None:
           + (f", ranking accuracy {diagnostics['repr/ranking_accuracy']:.3f}"
              if "repr/ranking_accuracy" in diagnostics else "")
           + action_ranking_text(diagnostics))
+
+
+def cmd_sweep(args: argparse.Namespace) -> None:
+    from reprdice.config import OptionError, convert, describe
+    from reprdice.training.options import ImitateOptions
+    from reprdice.training.sweeps import expand, format_table, run_sweep
+
+    specs = {spec.name: spec for spec in describe(ImitateOptions)}
+    axes: dict[str, list[Any]] = {}
+    for field, *values in args.axis:
+        if not values:
+            raise ValueError(f"--axis {field}: give the values it takes after the field")
+        spec = specs.get(field)
+        # A top-level field's values are converted as its flag would; a nested one's by
+        # the nested config when the cell is built.
+        axes[field] = [convert(spec, value) for value in values] if spec else values
+    try:
+        cells = expand(ImitateOptions, values_from_args(ImitateOptions, args), axes)
+    except OptionError as error:
+        where, _, field = error.field.partition(".")
+        if where == "base":
+            raise _flag_error(ImitateOptions, OptionError(field, error.message)) from None
+        raise ValueError(f"--axis {field}: {error.message}" if field else str(error)) from None
+    print(f"reprdice sweep: {len(cells)} cells -> {args.out}")
+    rows = run_sweep(cells, args.out, progress=not args.quiet)
+    print(format_table(rows))
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
@@ -396,7 +456,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
           f"100 = the shipped expert, 0 = uniform random)")
 
 
-COMMANDS = {"collect": cmd_collect, "import": cmd_import, "pretrain": cmd_pretrain,
+COMMANDS = {"sweep": cmd_sweep, "collect": cmd_collect, "import": cmd_import, "pretrain": cmd_pretrain,
             "train": cmd_train, "eval": cmd_eval, "algos": cmd_algos, "experts": cmd_experts,
             "info": cmd_info, "demo": cmd_demo}
 

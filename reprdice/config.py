@@ -342,6 +342,9 @@ def from_dict(cls: type, values: Mapping[str, Any]) -> Any:
                    for close in [difflib.get_close_matches(name, specs, n=1)]]
         raise OptionError(unknown[0], f"unknown {cls.__name__} field(s): {', '.join(guesses)}; "
                                       f"known: {', '.join(specs)}")
+    missing = [spec.name for spec in specs.values() if spec.required and spec.name not in values]
+    if missing:
+        raise OptionError(missing[0], "a value is required")
     converted = {name: convert(specs[name], value) for name, value in values.items()}
     return cls(**converted)
 
@@ -351,13 +354,14 @@ def to_dict(instance: Any) -> dict[str, Any]:
     return {s.name: _jsonable(getattr(instance, s.name)) for s in describe(type(instance))}
 
 
-def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, str]:
-    """``FIELD=VALUE`` strings (the command line's ``--set``) as a dict of overrides."""
+def parse_assignments(items: list[str] | tuple[str, ...], flag: str = "--set") -> dict[str, str]:
+    """``FIELD=VALUE`` strings (the command line's ``--set``) as a dict of overrides; a
+    malformed one is a ValueError naming ``flag``."""
     values = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
+            raise ValueError(f"{flag} expects FIELD=VALUE, got {item!r}")
         values[key.strip()] = value.strip()
     return values
 

@@ -44,10 +44,8 @@ def principal_of(registry: TokenRegistry, bearer: str | None,
 def get_principal(request: Request,
                   bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_token)],
                   cookie: Annotated[str | None, Depends(session_cookie)]) -> Principal:
-    principal = principal_of(request.app.state.tokens,
-                             bearer.credentials if bearer else None, cookie)
-    request.state.principal = principal  # the rate limit keys on it
-    return principal
+    return principal_of(request.app.state.tokens, bearer.credentials if bearer else None,
+                        cookie)
 
 
 def require_write(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:

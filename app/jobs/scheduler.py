@@ -34,6 +34,7 @@ def worker_env(settings: Settings) -> dict[str, str]:
     return {
         "REPRDICE_DATABASE_URL": settings.resolved_database_url,
         "REPRDICE_RUNS_DIR": str(settings.runs_dir.resolve()),
+        "REPRDICE_DATA_ROOTS": ":".join(str(root) for root in settings.allowed_roots()[1:]),
         # Small networks: more threads only contend with the other jobs on the machine.
         "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
         "REPRDICE_WORKER_THREADS": threads,

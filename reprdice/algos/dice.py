@@ -116,17 +116,19 @@ def relu_mlp_input_gradient(net: nn.Sequential, inputs: torch.Tensor,
     differentiable graph: fewer autograd nodes than a backward of a backward.
     """
     layers = list(net)
-    masks, hidden = [], inputs
+    activations, hidden = [], inputs
     for linear in layers[:-1:2]:
-        pre = linear(hidden)
-        masks.append((pre > 0).to(pre.dtype))  # a float mask multiplies ~5x faster than a bool
-        hidden = pre.clamp_min(0)
+        hidden = torch.relu(linear(hidden))
+        activations.append(hidden.detach())  # only where each unit is active is read
     if head_gradient is None:
         gradient = layers[-1].weight.expand(len(inputs), -1)
     else:
         gradient = head_gradient(layers[-1](hidden)) @ layers[-1].weight
-    for linear, mask in zip(reversed(layers[:-1:2]), reversed(masks)):
-        gradient = (gradient * mask) @ linear.weight
+    for linear, active in zip(reversed(layers[:-1:2]), reversed(activations)):
+        # ReLU's own backward (the gradient where the unit is active, 0 elsewhere), itself
+        # differentiable in the gradient: one pass, where a float mask took a comparison, a
+        # cast and a product.
+        gradient = torch.ops.aten.threshold_backward(gradient, active, 0) @ linear.weight
     return gradient
 
 

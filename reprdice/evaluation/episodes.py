@@ -4,13 +4,17 @@ episode with its simulator state instead).
 
 Episode ``i`` starts from ``env.reset(seed=seed + i)`` and stochastic actions come from one
 seeded generator, so the same arguments give the same episodes, bit for bit. Environments
-step in this process (a MuJoCo step costs microseconds; the policy call is what batching
-saves).
+step in this process. The MuJoCo locomotion tasks step as one batch
+(:class:`reprdice.envs.mujoco_batch.MujocoBatch`: the physics per environment, gymnasium's
+observations, rewards and terminations computed for the batch at once); other tasks, and
+runs that keep the step infos, go through each environment's own ``step``. Both give the
+same episodes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +22,7 @@ import numpy as np
 import torch
 
 from reprdice import envs
+from reprdice.envs.mujoco_batch import BatchStep, MujocoBatch, can_batch
 from reprdice.policies import Policy
 
 
@@ -44,58 +49,118 @@ class EpisodeRecord:
                 "truncated": self.truncated}
 
 
+class _EachEnvironment:
+    """The pool stepped one environment at a time through gymnasium's ``step``, keeping
+    the infos; the same ``reset``/``step`` as :class:`MujocoBatch`."""
+
+    def __init__(self, pool: Sequence, keep_infos: bool) -> None:
+        self.pool, self.keep_infos = list(pool), keep_infos
+        self.infos: list[list[dict]] = [[] for _ in self.pool]
+
+    def reset(self, rows: Sequence[int], seeds: Sequence[int]) -> np.ndarray:
+        observations = []
+        for row, seed in zip(rows, seeds):
+            obs, _ = self.pool[row].reset(seed=seed)
+            self.pool[row].action_space.seed(seed)
+            self.infos[row] = []
+            observations.append(np.asarray(obs))
+        return np.stack(observations)
+
+    def step(self, rows: Sequence[int], actions: np.ndarray) -> BatchStep:
+        results = []
+        for row, action in zip(rows, actions):
+            obs, reward, terminated, truncated, info = self.pool[row].step(action)
+            if self.keep_infos:
+                self.infos[row].append(info)
+            results.append((np.asarray(obs), float(reward), bool(terminated), bool(truncated)))
+        observations, rewards, terminated, truncated = zip(*results)
+        return BatchStep(np.stack(observations), np.asarray(rewards), np.asarray(terminated),
+                         np.asarray(truncated))
+
+    def close(self) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    # A policy call on at most num_envs rows gains nothing from more threads, and idle
+    # OpenMP threads spin on the cores the physics threads need.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def run_episodes(policy: Policy, task: str, episodes: int, seed: int,
                  deterministic: bool = True, num_envs: int = 20,
                  env_options: dict[str, Any] | None = None,
                  on_episode: Callable[[EpisodeRecord], None] | None = None,
-                 keep_infos: bool = False) -> list[EpisodeRecord]:
-    """Run ``episodes`` full episodes, ``num_envs`` at a time; returns them in order."""
+                 keep_infos: bool = False, batched: bool = True,
+                 threads: int | None = None) -> list[EpisodeRecord]:
+    """Run ``episodes`` full episodes, ``num_envs`` at a time; returns them in order.
+
+    ``batched=False`` steps every environment through gymnasium's own ``step`` even where
+    the task can step as a batch (the reference the batch is tested against). ``threads``
+    is how many threads advance the batch's physics (default ``torch.get_num_threads()``,
+    the process's compute budget); the policy runs on one torch thread meanwhile, so the
+    episodes do not depend on the thread count.
+    """
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
+    threads = torch.get_num_threads() if threads is None else threads
     generator = torch.Generator().manual_seed(seed)
     pool = [envs.make(task, **(env_options or {})) for _ in range(min(num_envs, episodes))]
+    if batched and not keep_infos and can_batch(pool):
+        stepper: MujocoBatch | _EachEnvironment = MujocoBatch(pool, threads=threads)
+    else:
+        stepper = _EachEnvironment(pool, keep_infos)
     records: list[EpisodeRecord] = []
     try:
-        for wave_start in range(0, episodes, len(pool)):
-            wave = list(range(wave_start, min(wave_start + len(pool), episodes)))
-            records += _run_wave(policy, pool[:len(wave)], [seed + i for i in wave],
-                                 deterministic, generator, on_episode, keep_infos)
+        with _one_torch_thread():
+            for wave_start in range(0, episodes, len(pool)):
+                wave = list(range(wave_start, min(wave_start + len(pool), episodes)))
+                records += _run_wave(policy, stepper, [seed + i for i in wave], deterministic,
+                                     generator, on_episode, keep_infos)
     finally:
+        stepper.close()
         for env in pool:
             env.close()
     return records
 
 
-def _run_wave(policy: Policy, pool: list, seeds: list[int], deterministic: bool,
-              generator: torch.Generator, on_episode, keep_infos: bool) -> list[EpisodeRecord]:
-    observations: list[list[np.ndarray]] = []
-    for env, episode_seed in zip(pool, seeds):
-        obs, _ = env.reset(seed=episode_seed)
-        env.action_space.seed(episode_seed)
-        observations.append([np.asarray(obs, np.float32)])
-    actions: list[list[np.ndarray]] = [[] for _ in pool]
-    rewards: list[list[float]] = [[] for _ in pool]
-    infos: list[list[dict]] = [[] for _ in pool]
-    finished: list[tuple[bool, bool] | None] = [None] * len(pool)
-    while any(f is None for f in finished):
-        active = [i for i, f in enumerate(finished) if f is None]
+def _run_wave(policy: Policy, stepper: MujocoBatch | _EachEnvironment, seeds: list[int],
+              deterministic: bool, generator: torch.Generator, on_episode,
+              keep_infos: bool) -> list[EpisodeRecord]:
+    """One episode in each of the first ``len(seeds)`` environments, all stepped together;
+    the policy sees the unfinished ones, in order."""
+    count = len(seeds)
+    first = stepper.reset(range(count), seeds).astype(np.float32)
+    observations: list[list[np.ndarray]] = [[first[i]] for i in range(count)]
+    actions: list[list[np.ndarray]] = [[] for _ in range(count)]
+    rewards: list[list[np.ndarray]] = [[] for _ in range(count)]
+    finished: list[tuple[bool, bool] | None] = [None] * count
+    active = list(range(count))
+    while active:
         batch = np.stack([observations[i][-1] for i in active])
         chosen = policy.act(batch, deterministic=deterministic, generator=generator)
+        step = stepper.step(active, chosen)
+        next_observations = step.observations.astype(np.float32)
+        step_rewards = step.rewards.astype(np.float32)
         for row, i in enumerate(active):
-            obs, reward, terminated, truncated, info = pool[i].step(chosen[row])
-            observations[i].append(np.asarray(obs, np.float32))
+            observations[i].append(next_observations[row])
             actions[i].append(chosen[row])
-            rewards[i].append(float(reward))
-            if keep_infos:
-                infos[i].append(info)
-            if terminated or truncated:
-                finished[i] = (bool(terminated), bool(truncated))
+            rewards[i].append(step_rewards[row])
+            if step.terminated[row] or step.truncated[row]:
+                finished[i] = (bool(step.terminated[row]), bool(step.truncated[row]))
+        active = [i for i in active if finished[i] is None]
     records = []
-    for i in range(len(pool)):
+    for i in range(count):
         terminated, truncated = finished[i]  # type: ignore[misc]
+        infos = stepper.infos[i] if keep_infos else None  # type: ignore[union-attr]
         record = EpisodeRecord(np.stack(observations[i]), np.stack(actions[i]).astype(np.float32),
-                               np.asarray(rewards[i], np.float32), terminated, truncated,
-                               infos[i] if keep_infos else None)
+                               np.asarray(rewards[i], np.float32), terminated, truncated, infos)
         if on_episode is not None:
             on_episode(record)
         records.append(record)

@@ -73,7 +73,8 @@ def server(tmp_path, tiny_expert_dataset):
     log = (tmp_path / "server.log").open("wb")
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-         "--viewer-port", str(viewer_port), "--runs-dir", str(tmp_path / "runs")],
+         "--viewer-port", str(viewer_port), "--runs-dir", str(tmp_path / "runs"),
+         "--data-root", str(tiny_expert_dataset.parent)],
         stdout=log, stderr=subprocess.STDOUT,
         env={**{k: v for k, v in os.environ.items() if not k.startswith("REPRDICE_TOKEN")},
              "OMP_NUM_THREADS": "1"})

@@ -222,10 +222,11 @@ def test_a_job_outlives_a_crashed_server_and_the_next_server_follows_it(
     first = _serve(tmp_path / "runs", postgres_database, ray_cluster, port,
                    tiny_expert_dataset.parent)
     try:
-        job_id = httpx.post(f"{base}/jobs", headers=AUTH_HEADERS, json={"kind": "imitate", "config": {
-            **TINY_BC, "expert_dataset": str(tiny_expert_dataset), "steps": 10_000_000,
-            "log_every": 100}}).json()["id"]
-        wait_for(lambda: httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json()["progress_step"],
+        job_id = httpx.post(f"{base}/jobs", headers=AUTH_HEADERS, json={
+            "kind": "imitate", "config": {**TINY_BC, "expert_dataset": str(tiny_expert_dataset),
+                                          "steps": 10_000_000, "log_every": 100}}).json()["id"]
+        wait_for(lambda: httpx.get(f"{base}/jobs/{job_id}",
+                                   headers=AUTH_HEADERS).json()["progress_step"],
                  timeout_s=180, what="the job's first metrics")
     finally:
         os.killpg(first.pid, signal.SIGKILL)  # a crash: no shutdown, no cancel
@@ -234,11 +235,13 @@ def test_a_job_outlives_a_crashed_server_and_the_next_server_follows_it(
     second = _serve(tmp_path / "runs", postgres_database, ray_cluster, port,
                    tiny_expert_dataset.parent)
     try:
-        step = httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json()["progress_step"]
-        later = wait_for(lambda: (j := httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json())
-                         ["progress_step"] > step and j, timeout_s=60, what="more progress")
+        job_of_server = lambda: httpx.get(f"{base}/jobs/{job_id}", headers=AUTH_HEADERS).json()
+        step = job_of_server()["progress_step"]
+        later = wait_for(lambda: (j := job_of_server())["progress_step"] > step and j,
+                         timeout_s=60, what="more progress")
         assert later["status"] == "running" and later["attempts"] == 1  # the same process
-        assert httpx.post(f"{base}/jobs/{job_id}/cancel", headers=AUTH_HEADERS).json()["status"] == "cancelled"
+        cancelled = httpx.post(f"{base}/jobs/{job_id}/cancel", headers=AUTH_HEADERS).json()
+        assert cancelled["status"] == "cancelled"
     finally:
         os.killpg(second.pid, signal.SIGTERM)
         second.wait(timeout=60)

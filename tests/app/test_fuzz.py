@@ -68,7 +68,9 @@ def fuzz(base: str, report_dir: Path, *options: str) -> int:
                LEFT_OUT_CHECKS, "--exclude-path", "/api/events", "--workers", "1",
                "--request-timeout", "30", "--no-color", "--report-dir", str(report_dir),
                *options]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=1200)
+    # schemathesis keeps a cache of what it found in its working directory: not the checkout.
+    result = subprocess.run(command, capture_output=True, text=True, timeout=1200,
+                            cwd=report_dir.parent)
     output = result.stdout + result.stderr
     assert result.returncode == 0, output[-20_000:]
     cases = re.search(r"(\d+) generated", output)

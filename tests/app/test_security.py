@@ -132,6 +132,19 @@ def test_a_generated_token_when_none_is_configured(tmp_path):
                           ).status_code == 200
 
 
+def test_without_tokens_on_loopback_every_request_is_the_local_user(tmp_path):
+    from fastapi.testclient import TestClient
+
+    with TestClient(_app(tmp_path, auth=False)) as anonymous:
+        me = anonymous.get("/api/session").json()
+        assert me["auth"] is False and me["can_write"]
+        job_id = anonymous.post("/api/jobs", json=QUICK,
+                                headers={"X-Requested-With": "reprdice"}).json()["id"]
+        assert anonymous.get(f"/api/jobs/{job_id}").json()["launched_by"] == me["user"]
+        # The origin check does not depend on tokens.
+        assert anonymous.post("/api/demo", headers={"Origin": EVIL}).status_code == 403
+
+
 def test_a_read_only_token_reads_everything_and_changes_nothing(client):
     job_id = _submit(client)
     reader = {"Authorization": f"Bearer {READER_TOKEN}"}
@@ -173,7 +186,8 @@ def test_a_cross_site_request_that_changes_something_gets_403(client, action):
 
 
 def test_cookie_credentials_need_an_origin_of_this_server(anonymous):
-    anonymous.post("/api/session", json={"token": TEST_TOKEN}, headers={"Origin": "http://testserver"})
+    anonymous.post("/api/session", json={"token": TEST_TOKEN},
+                   headers={"Origin": "http://testserver"})
     # A form or fetch of another site without Origin or Referer: the cookie alone is not
     # enough to change anything ...
     assert anonymous.post("/api/demo").status_code == 403

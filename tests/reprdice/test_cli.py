@@ -7,7 +7,7 @@ import pytest
 
 from reprdice.cli import main
 
-SUBCOMMANDS = ["collect", "import", "train", "pretrain", "eval", "algos", "experts", "info",
+SUBCOMMANDS = ["collect", "import", "train", "pretrain", "sweep", "eval", "algos", "experts", "info",
                "demo"]
 
 

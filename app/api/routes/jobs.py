@@ -12,8 +12,8 @@ from pydantic import Field
 
 from app.api.deps import (JobListCacheDep, SchedulerDep, SessionDep, SettingsDep, WriterDep,
                           submission_client)
-from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ArtifactList, ArtifactOut, ErrorOut, JobCreate,
-                             JobCreated, JobList, JobOut, LogTail, TagsUpdate)
+from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ArtifactList, ArtifactOut, ErrorOut,
+                             JobCreate, JobCreated, JobList, JobOut, LogTail, TagsUpdate)
 from app.jobs.kinds import ConfigError
 from app.services import artifacts, jobs, submissions
 
@@ -60,12 +60,13 @@ def submit_job(body: JobCreate, request: Request, session: SessionDep, settings:
 
 @router.get("", response_model=JobList)
 async def list_jobs(request: Request,
-                    status: Annotated[str | None, Query(max_length=200, pattern=NO_NUL,
-                                                        description="comma-separated states")] = None,
+                    ids: Annotated[list[JobIdItem], Query(default_factory=list,
+                                                          max_length=1000)],
+                    status: Annotated[str | None, Query(
+                        max_length=200, pattern=NO_NUL,
+                        description="comma-separated states")] = None,
                     kind: Word = None, algo: Word = None, task: Word = None,
                     tag: Word = None, q: Word = None,
-                    ids: Annotated[list[JobIdItem] | None,
-                                   Query(max_length=1000)] = None,
                     parent_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
                     sort: Annotated[str, Query(max_length=64, pattern=NO_NUL,
                                                description="column, '-' for descending")] = "-id",

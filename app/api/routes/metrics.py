@@ -9,8 +9,8 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 from pydantic import Field
 
 from app.api.deps import EngineDep, SessionDep, WriterDep
-from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ErrorOut, IngestOut, MetricKeysOut, MetricPoints,
-                             MetricsOut, SeriesOut)
+from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, ErrorOut, IngestOut, MetricKeysOut,
+                             MetricPoints, MetricsOut, SeriesOut)
 from app.services import jobs, metrics
 
 router = APIRouter(prefix="/api", tags=["metrics"])
@@ -20,8 +20,10 @@ JobIds = Annotated[list[Annotated[int, Field(ge=1, le=MAX_ID)]],
                    Query(min_length=1, max_length=500)]
 MaxPoints = Annotated[int | None, Query(ge=4, le=1_000_000,
                                         description="downsample each curve to this many points")]
-Keys = Annotated[list[Annotated[str, Field(max_length=200, pattern=NO_NUL)]] | None,
-                 Query(max_length=200, description="metric names; default all")]
+# A list, never null: a query string has no null, and any one value is a list of one.
+Keys = Annotated[list[Annotated[str, Field(max_length=200, pattern=NO_NUL)]],
+                 Query(default_factory=list, max_length=200,
+                       description="metric names; default all")]
 NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
 
 
@@ -37,10 +39,10 @@ def _series_response(series: list[metrics.Series]) -> Response:
 
 
 @router.get("/jobs/{job_id}/metrics", response_model=MetricsOut, responses=NOT_FOUND)
-def job_metrics(job_id: JobIdPath, session: SessionDep, engine: EngineDep, keys: Keys = None,
+def job_metrics(job_id: JobIdPath, session: SessionDep, engine: EngineDep, keys: Keys,
                 max_points: MaxPoints = None, wall_time: bool = False) -> Response:
     try:
-        series = metrics.job_series(session, engine, job_id, keys, max_points,
+        series = metrics.job_series(session, engine, job_id, keys or None, max_points,
                                     with_wall_time=wall_time)
     except jobs.NotFound as error:
         raise HTTPException(404, str(error)) from None
@@ -48,9 +50,9 @@ def job_metrics(job_id: JobIdPath, session: SessionDep, engine: EngineDep, keys:
 
 
 @router.get("/metrics", response_model=MetricsOut)
-def metrics_of_runs(engine: EngineDep, ids: JobIds, keys: Keys = None, max_points: MaxPoints = None,
+def metrics_of_runs(engine: EngineDep, ids: JobIds, keys: Keys, max_points: MaxPoints = None,
                     wall_time: bool = False) -> Response:
-    return _series_response(metrics.series(engine, ids, keys, max_points,
+    return _series_response(metrics.series(engine, ids, keys or None, max_points,
                                            with_wall_time=wall_time))
 
 

@@ -40,11 +40,13 @@ def process_start_time(pid: int) -> str | None:
 def start_worker(argv: list[str], log_path: Path, env: dict[str, str],
                  cwd: Path | str | None = None) -> subprocess.Popen:
     """Start a job's worker as the leader of a new session, stdout and stderr appended to
-    ``log_path``, with ``env`` added to this process's environment."""
+    ``log_path``, with ``env`` added to this process's environment (less the tokens)."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
+    # A job needs the database, not the users' tokens.
+    inherited = {k: v for k, v in os.environ.items() if k != "REPRDICE_TOKENS"}
     with open(log_path, "ab", buffering=0) as log:
         return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, env={**os.environ, **env}, cwd=cwd,
+                                stderr=subprocess.STDOUT, env={**inherited, **env}, cwd=cwd,
                                 start_new_session=True)
 
 
