@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.api.deps import get_principal
 from app.api.guards import PageLogin, RequestGuard
-from app.api.routes import data, jobs, metrics, session, system, viewer
+from app.api.routes import data, jobs, metrics, runs, session, sweeps, system, viewer
 from app.api.schemas import ErrorOut
 from app.jobs.executors import Executor, make_executor
 from app.jobs.scheduler import Scheduler
@@ -108,7 +108,9 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.tokens = TokenRegistry.from_settings(settings)
     app.state.submission_rate = SubmissionRateLimit(settings.submission_rate_limit)
     authenticated = [Depends(get_principal)]
-    for router in (jobs.router, metrics.router, data.router, system.router, viewer.router):
+    # runs.router before jobs.router: /api/jobs/search before /api/jobs/{job_id}.
+    for router in (runs.router, jobs.router, sweeps.router, metrics.router, data.router,
+                   system.router, viewer.router):
         app.include_router(router, dependencies=authenticated, responses=COMMON_RESPONSES)
     app.include_router(session.router, responses=COMMON_RESPONSES)
     app.include_router(viewer.proxy)

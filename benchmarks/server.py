@@ -24,6 +24,7 @@ import asyncio
 import json
 import multiprocessing as mp
 import os
+import secrets
 import socket
 import sqlite3
 import statistics
@@ -150,7 +151,8 @@ def time_best(fn, repeats: int = 5) -> float:
 async def _client(port: int, path: str, requests: int, latencies: list[float],
                   failures: list[int]) -> None:
     reader, writer = await asyncio.open_connection("127.0.0.1", port)
-    message = (f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: keep-alive\r\n\r\n").encode()
+    message = (f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: keep-alive\r\n"
+               f"Authorization: Bearer {TOKEN}\r\n\r\n").encode()
     try:
         for _ in range(requests):
             started = time.perf_counter()
@@ -217,17 +219,27 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+TOKEN = secrets.token_hex(16)
+"""The token of the server the benchmark starts (every request carries it, as a user's would)."""
+
+
+def _get(url: str) -> bytes:
+    request = urllib.request.Request(url, headers={"Authorization": f"Bearer {TOKEN}"})
+    return urllib.request.urlopen(request, timeout=60).read()
+
+
 def start_server(runs_dir: Path, url: str) -> tuple[subprocess.Popen, int]:
     port = free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--runs-dir",
          str(runs_dir), "--db", url, "--viewer-port", str(free_port())],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env={**os.environ, "OMP_NUM_THREADS": "1", "REPRDICE_VIEWER_ENABLED": "0"})
+        env={**os.environ, "OMP_NUM_THREADS": "1", "REPRDICE_VIEWER_ENABLED": "0",
+             "REPRDICE_TOKENS": f"bench:{TOKEN}"})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=2)
+            _get(f"http://127.0.0.1:{port}/api/health")
             return process, port
         except OSError:
             time.sleep(0.3)
@@ -351,7 +363,7 @@ def main() -> None:
             http_url = f"http://127.0.0.1:{port}/api/metrics?{query}&keys=curve&max_points=1000"
 
             def http_read() -> None:
-                body = json.loads(urllib.request.urlopen(http_url, timeout=60).read())
+                body = json.loads(_get(http_url))
                 assert len(body["series"]) == 20
 
             http_time = time_best(http_read)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
 
@@ -77,6 +77,10 @@ class JobOut(BaseModel):
     total_steps: int | None
     result: dict[str, Any] | None
     launched_by: str | None = Field(description="the user whose token submitted it")
+    sweep_id: int | None = Field(default=None, description="the sweep it is a cell of")
+    notes: str = Field(default="", description="the user's notes (markdown)")
+    archived: bool = Field(default=False, description="hidden from the runs table unless "
+                                                      "archived runs are asked for")
     created_at: AwareDatetime
     started_at: AwareDatetime | None
     finished_at: AwareDatetime | None
@@ -257,3 +261,116 @@ class ViewerOut(BaseModel):
     frames: int | None = None
     points: int | None = None
     export_url: str | None = None
+
+
+# ------------------------------------------------------------------ sweeps
+MAX_AXES = 16
+"""The most axes a sweep takes."""
+
+
+class SweepConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    base: dict[str, Any] = Field(default_factory=dict,
+                                 description="options of the kind every cell shares")
+    axes: dict[Annotated[str, Field(min_length=1, max_length=200, pattern=NO_NUL)],
+               Annotated[list[Any], Field(min_length=1, max_length=100)]] = Field(
+        max_length=MAX_AXES,
+        description="field (dotted when nested, e.g. algo_config.lr) -> the values it takes; "
+                    "every combination is a cell")
+
+
+class SweepCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    kind: str = Field(max_length=32, pattern=NO_NUL,
+                      description="the job kind of every cell: collect, pretrain, imitate or "
+                                  "evaluate")
+    config: SweepConfig
+    name: str = Field(default="", max_length=NAME_LENGTH_CEILING, pattern=NO_NUL)
+    tags: Tags = Field(default_factory=list, description="given to every cell's job")
+
+
+class SweepCreated(BaseModel):
+    id: int
+    job_ids: list[int] = Field(description="the cells' jobs, in the cells' order")
+
+
+class ScoreSpread(BaseModel):
+    mean: float
+    std: float = Field(description="the seeds' sample standard deviation (0 with one)")
+    n: int = Field(description="how many seeds have a score")
+
+
+class SweepRow(BaseModel):
+    """The cells that differ only in seed."""
+
+    values: dict[str, str]
+    cells: list[int] = Field(description="the job ids of the row's cells")
+    finished: int = Field(description="cells with a score")
+    total: int
+    end: ScoreSpread | None = Field(description="the last evaluation's normalised score")
+    late: ScoreSpread | None = Field(description="the mean over the last 40 % of evaluations")
+
+
+class SweepCellOut(BaseModel):
+    job_id: int
+    name: str
+    values: dict[str, Any]
+    status: str
+    progress_step: int | None
+    total_steps: int | None
+    started_at: AwareDatetime | None
+    finished_at: AwareDatetime | None
+
+
+class SweepSummary(BaseModel):
+    id: int
+    name: str
+    kind: str
+    base: dict[str, Any]
+    axes: dict[str, list[Any]]
+    launched_by: str | None
+    created_at: AwareDatetime
+    status: str = Field(description="derived from the cells' jobs")
+    counts: dict[str, int] = Field(description="cells per job state")
+    total: int = Field(description="cells")
+
+
+class SweepOut(SweepSummary):
+    cells: list[SweepCellOut]
+    table: list[SweepRow]
+
+
+class SweepList(BaseModel):
+    items: list[SweepSummary]
+
+
+class SweepRetried(BaseModel):
+    retried: list[int] = Field(description="the failed or cancelled cells queued again")
+
+
+# ------------------------------------------------------------------ run management
+class RunUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = Field(default=None, min_length=1, max_length=NAME_LENGTH_CEILING,
+                             pattern=NO_NUL)
+    notes: str | None = Field(default=None, max_length=20_000, pattern=NO_NUL,
+                              description="markdown, at most 20,000 characters")
+    archived: bool | None = None
+    add_tags: Tags = Field(default_factory=list)
+    remove_tags: Tags = Field(default_factory=list)
+
+
+class BulkAction(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    ids: list[JobId] = Field(min_length=1, max_length=1000)
+    action: Literal["archive", "unarchive", "delete", "add_tags", "remove_tags"]
+    tags: Tags = Field(default_factory=list, description="for add_tags and remove_tags")
+
+
+class BulkOut(BaseModel):
+    done: list[int]
+    refused: dict[int, str] = Field(description="job id -> why it was left as it was")

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Text, cast, func, or_, select
+from sqlalchemy import ColumnElement, Text, cast, func, or_, select
 from sqlalchemy.orm import Session
 
 from app.jobs.kinds import ConfigError, outputs_of, table_columns, validate_config
@@ -78,15 +78,25 @@ def _default_name(kind: str, config: dict[str, Any]) -> str:
 
 SORTABLE = {"id": Job.id, "status": Job.status, "algo": Job.algo, "task": Job.task,
             "seed": Job.seed, "kind": Job.kind, "created_at": Job.created_at,
-            "name": Job.name, "dataset": Job.dataset}
+            "name": Job.name, "dataset": Job.dataset,
+            # An imitation run's final evaluation, as its result records it.
+            "score": Job.result["normalized_score"].as_float()}
 
 
 def list_jobs(session: Session, *, status: str | None = None, kind: str | None = None,
               algo: str | None = None, task: str | None = None, tag: str | None = None,
               q: str | None = None, ids: list[int] | None = None,
               parent_id: int | None = None, sort: str = "-id",
-              limit: int = 100, offset: int = 0) -> tuple[list[Job], int]:
-    query = select(Job)
+              limit: int = 100, offset: int = 0, archived: bool | None = None,
+              sweep_id: int | None = None,
+              conditions: Sequence[ColumnElement[bool]] = ()) -> tuple[list[Job], int]:
+    """A page of jobs and how many match. ``archived``: only archived (True) or only
+    unarchived (False) jobs, None both; ``conditions``: further filters (a parsed query)."""
+    query = select(Job).where(*conditions)
+    if archived is not None:
+        query = query.where(Job.archived.is_(archived))
+    if sweep_id is not None:
+        query = query.where(Job.sweep_id == sweep_id)
     if status:
         query = query.where(Job.status.in_(status.split(",")))
     if kind:

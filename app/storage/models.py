@@ -99,6 +99,12 @@ class Job(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     launched_by: Mapped[str | None] = mapped_column(String(64))
     """The user whose token submitted the job (None: before users were recorded)."""
+    sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id", ondelete="SET NULL"))
+    """The sweep this job is a cell of."""
+    notes: Mapped[str] = mapped_column(Text, default="")
+    """The user's notes on the run (markdown)."""
+    archived: Mapped[bool] = mapped_column(Boolean, default=False)
+    """Hidden from the runs table unless asked for; restorable."""
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
@@ -108,11 +114,30 @@ class Job(Base):
         Index("ix_jobs_status", "status"),
         Index("ix_jobs_kind", "kind"),
         Index("ix_jobs_updated_at", "updated_at"),
+        Index("ix_jobs_sweep_id", "sweep_id"),
         # A deleted job's id never goes to a later job: after_id and parent_id links, and
         # anything outside that names a run by id, keep meaning the run they meant.
         # (PostgreSQL's sequences never hand an id out twice anyway.)
         {"sqlite_autoincrement": True},
     )
+
+
+class Sweep(Base):
+    """A base config of one job kind crossed with axes of values; its cells are jobs
+    (``Job.sweep_id``), and its state and scores are derived from them."""
+
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    kind: Mapped[str] = mapped_column(String(32))
+    base: Mapped[dict[str, Any]] = mapped_column(JSON)
+    axes: Mapped[dict[str, Any]] = mapped_column(JSON)
+    """axis (a field, dotted when nested) -> the values it takes, in the order given."""
+    launched_by: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+    __table_args__ = ({"sqlite_autoincrement": True},)
 
 
 class MetricKey(Base):

@@ -6,10 +6,9 @@ each environment's physics is advanced by MuJoCo directly (``mj_step`` then
 rewards, terminations and truncations of Hopper-, Walker2d-, HalfCheetah- and Ant-v5 are
 computed for the whole batch at once from the stacked ``qpos``/``qvel``. Resets still go
 through gymnasium, so initial states are gymnasium's own. The physics is the same
-computation on the same data as gymnasium's step, so trajectories are identical; the
-per-environment Python that gymnasium runs around it (health checks, reward terms, info
-dicts, wrapper calls) is what this saves, and on MuJoCo tasks that Python costs as much as
-the physics.
+computation on the same data as gymnasium's step, so trajectories are identical; what
+this leaves out is the per-environment Python that gymnasium runs around it (health
+checks, reward terms, info dicts, wrapper calls).
 
 With ``threads > 1`` the physics of the batch is split over a thread pool: MuJoCo releases
 the GIL while it steps, and each environment only ever touches its own ``MjData``.

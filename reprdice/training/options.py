@@ -251,8 +251,8 @@ def check_paths(options: TaskOptions, pending: Callable[[Path], bool] = lambda p
                 roots: Sequence[Path] | None = None) -> TaskOptions:
     """Check that every path option names what it must (a dataset file, a representation
     artifact, a policy file or run directory); returns the options with those paths
-    resolved. ``pending(path)``: whether a path that does not exist yet will be written by
-    a job this one waits for. With ``roots``, a path must resolve (symlinks followed) inside
+    resolved. ``pending(path)``: whether the path is one a job this one waits for will
+    write (it is then taken as it will be, whatever is there now). With ``roots``, a path must resolve (symlinks followed) inside
     one of them, and one outside gets the same answer whether or not it exists."""
     resolved: dict[str, Any] = {}
     for spec in describe(type(options)):
@@ -285,8 +285,10 @@ def _path_problem(kind: str, value: str, pending: Callable[[Path], bool],
         if not any(path.is_relative_to(Path(root).resolve()) for root in roots):
             return value, (f"{value} is outside the directories jobs may read (the runs "
                            f"directory and the configured data roots)")
+    if pending(path):
+        return str(path), ""  # the job this one waits for writes it
     if not path.exists():
-        return str(path), "" if pending(path) else f"{value} does not exist"
+        return str(path), f"{value} does not exist"
     if kind == "dataset" and not path.is_file():
         return str(path), f"{value} is not a dataset file"
     if kind == "representation":

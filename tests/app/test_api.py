@@ -160,7 +160,7 @@ def test_a_policy_path_is_checked_at_submission_and_its_fit_by_the_worker(client
     # A path that does not exist, and one outside the directories jobs may read, are
     # refused before anything is queued (the server never opens a policy file itself).
     for policy, message in ((runs / "missing", "does not exist"),
-                            (tmp_path.parent, "outside the directories jobs may read")):
+                            ("/etc", "outside the directories jobs may read")):
         response = client.post("/api/jobs", json={"kind": "evaluate", "config": {
             "task": "hopper", "policy": str(policy)}})
         assert response.status_code == 422, response.text
