@@ -154,3 +154,34 @@ function plotLayout(title, xTitle) {
            margin: { l: 55, r: 12, t: 34, b: 42 }, xaxis: { title: { text: xTitle } },
            legend: { orientation: "h", y: -0.25, font: { size: 11 } }, hovermode: "x unified" };
 }
+
+// Time left of a running job at its measured rate (steps done since it started).
+function eta(job) {
+  if (job.status !== "running" || !job.started_at || !job.total_steps || !job.progress_step) return "";
+  const parse = (s) => new Date(s.endsWith("Z") || s.includes("+") ? s : s + "Z");
+  const elapsed = (new Date() - parse(job.started_at)) / 1000;
+  const left = elapsed / job.progress_step * Math.max(0, job.total_steps - job.progress_step);
+  if (!isFinite(left) || elapsed <= 0) return "";
+  return left < 60 ? `${left.toFixed(0)} s left` : left < 3600 ? `${(left / 60).toFixed(1)} min left` : `${(left / 3600).toFixed(1)} h left`;
+}
+
+// Notes as markdown-lite: the text is escaped first, then headings, bold, italics, code
+// and list items are marked up; no HTML of the user's ever reaches the page.
+function renderNotes(text) {
+  const escape = (s) => s.replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;")
+                         .replace(/"/g, "&quot;").replace(/'/g, "&#39;");
+  const inline = (s) => escape(s).replace(/`([^`]+)`/g, "<code>$1</code>")
+    .replace(/\*\*([^*]+)\*\*/g, "<strong>$1</strong>").replace(/\*([^*]+)\*/g, "<em>$1</em>");
+  const out = [];
+  let list = false;
+  for (const line of (text || "").split("\n")) {
+    const item = line.match(/^\s*[-*]\s+(.*)$/);
+    if (item) { if (!list) { out.push("<ul>"); list = true; } out.push(`<li>${inline(item[1])}</li>`); continue; }
+    if (list) { out.push("</ul>"); list = false; }
+    const heading = line.match(/^(#{1,3})\s+(.*)$/);
+    if (heading) out.push(`<h${heading[1].length + 2}>${inline(heading[2])}</h${heading[1].length + 2}>`);
+    else if (line.trim()) out.push(`<p>${inline(line)}</p>`);
+  }
+  if (list) out.push("</ul>");
+  return out.join("");
+}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, StrictBool
 
 from app.settings import NAME_LENGTH_CEILING, TAG_LENGTH_CEILING, TAGS_CEILING
 
@@ -358,7 +358,8 @@ class RunUpdate(BaseModel):
                              pattern=NO_NUL)
     notes: str | None = Field(default=None, max_length=20_000, pattern=NO_NUL,
                               description="markdown, at most 20,000 characters")
-    archived: bool | None = None
+    # Strict: the schema says boolean, so 0 or "yes" is refused rather than read as one.
+    archived: StrictBool | None = None
     add_tags: Tags = Field(default_factory=list)
     remove_tags: Tags = Field(default_factory=list)
 

@@ -156,6 +156,15 @@ def view(session: Session, engine: Engine, sweep_id: int) -> SweepView:
                      score_table(cells, curves))
 
 
+def summary(sweep: Sweep, members: Sequence[Job]) -> dict[str, Any]:
+    """The sweep's record with its state and cell counts (derived from its children)."""
+    return {"id": sweep.id, "name": sweep.name, "kind": sweep.kind, "base": sweep.base,
+            "axes": sweep.axes, "launched_by": sweep.launched_by,
+            "created_at": sweep.created_at, "total": len(members),
+            "counts": dict(Counter(job.status for job in members)),
+            "status": status_of(members) if members else JobStatus.SUCCEEDED}
+
+
 def list_sweeps(session: Session, *, limit: int = 100,
                 offset: int = 0) -> list[tuple[Sweep, list[Job]]]:
     sweeps = list(session.scalars(select(Sweep).order_by(Sweep.id.desc())

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.viewer.inspector import CLOUD_OFFSET, CLOUD_SCALE
-from app.viewer.scene import HIGHLIGHT, SOURCE_COLOURS, RobotScene, model_of
+from app.viewer.scene import (CLOUD_OFFSET, CLOUD_SCALE, HIGHLIGHT, SOURCE_COLOURS,
+                              RobotScene, model_of)
 
 EXPORT_FPS = 30.0
 

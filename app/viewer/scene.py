@@ -13,6 +13,10 @@ import numpy as np
 
 SOURCE_COLOURS = {"expert": (40, 170, 90), "auxiliary": (240, 150, 40), "policy": (50, 110, 230)}
 HIGHLIGHT = (230, 30, 40)
+# The feature cloud floats beside the robot (on its left as the camera sees it, away from
+# the GUI panel), at this offset from the ground point under the root body.
+CLOUD_OFFSET = np.array([-2.2, 0.0, 1.2])
+CLOUD_SCALE = 0.8
 
 
 def _sphere(radius: float, rings: int = 10, segments: int = 16,
@@ -94,6 +98,9 @@ class RobotScene:
         self.model = model
         self.data = mujoco.MjData(model)
         self.handles: list[tuple[int, Any]] = []
+        # One parent for every geom, so the robot leaves the scene in one removal.
+        self.root = scene.add_frame(root, show_axes=False)
+        self.floor: Any = None
         has_plane = False
         for geom in range(model.ngeom):
             colour, alpha = geom_colour(model, geom)
@@ -109,8 +116,14 @@ class RobotScene:
                                            opacity=None if alpha >= 1 else alpha)
             self.handles.append((geom, handle))
         if has_plane:
-            scene.add_grid(f"{root}_floor", width=60.0, height=60.0, cell_size=0.5,
-                           section_size=2.0, plane="xy")
+            self.floor = scene.add_grid(f"{root}_floor", width=60.0, height=60.0, cell_size=0.5,
+                                        section_size=2.0, plane="xy")
+
+    def remove(self) -> None:
+        self.root.remove()  # takes the geoms along
+        if self.floor is not None:
+            self.floor.remove()
+        self.handles, self.floor = [], None
 
     def pose(self, qpos: np.ndarray) -> np.ndarray:
         """Set every geom to the configuration ``qpos``; returns the root body's position."""

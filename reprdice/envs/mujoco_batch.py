@@ -97,7 +97,8 @@ class MujocoBatch:
         self.datas = [base.data for base in self.bases]
         self.elapsed = np.zeros(len(self.pool), dtype=np.int64)
         self.threads = max(1, min(int(threads), len(self.pool)))
-        self._executor = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        # The calling thread advances a share of the batch too, so the pool has one thread fewer.
+        self._executor = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None
         if isinstance(self.task, AntEnv):
             self._main_body = self.task.model.body(self.task._main_body).id
 
@@ -155,7 +156,12 @@ class MujocoBatch:
             advance(range(len(rows)))
             return
         bounds = np.linspace(0, len(rows), min(self.threads, len(rows)) + 1).astype(int)
-        list(self._executor.map(advance, [range(a, b) for a, b in zip(bounds, bounds[1:])]))
+        chunks = [range(a, b) for a, b in zip(bounds, bounds[1:])]
+        # This thread advances the first chunk itself rather than wait idle for the pool.
+        others = [self._executor.submit(advance, chunk) for chunk in chunks[1:]]
+        advance(chunks[0])
+        for future in others:
+            future.result()
 
     def _control_cost(self, controls: np.ndarray) -> np.ndarray:
         return self.task._ctrl_cost_weight * np.sum(np.square(controls), axis=1)

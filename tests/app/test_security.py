@@ -363,7 +363,7 @@ def test_the_jobs_list_carries_no_unbounded_field(client, app):
 
 # ------------------------------------------------------------------ contract
 @pytest.mark.parametrize("path", [
-    f"/api/jobs/{2**63}", f"/api/jobs/{2**64}/logs", "/api/jobs/-1", "/api/jobs/0",
+    f"/api/jobs/{2**63}", f"/api/jobs/{2**64}/logs", "/api/jobs/0",
     f"/api/jobs?ids={2**63}", f"/api/jobs?parent_id={2**70}", "/api/jobs?limit=-1",
     "/api/jobs?offset=-5", f"/api/jobs?offset={2**63}", f"/api/metrics?ids={2**63}",
     f"/api/jobs/1/logs?offset={2**63}", "/api/datasets/detail?path=a%00b",
@@ -371,6 +371,15 @@ def test_the_jobs_list_carries_no_unbounded_field(client, app):
 def test_out_of_range_numbers_and_nul_bytes_are_422(client, path):
     response = client.get(path)
     assert response.status_code == 422, response.text
+
+
+@pytest.mark.parametrize("path", ["/api/jobs/-1", "/api/jobs/abc/logs", "/api/sweeps/1.5"])
+def test_a_path_that_is_no_id_names_no_resource(client, path):
+    # Ids are whole numbers in the routes' paths: anything else matches no route (404),
+    # and another method on /api/jobs/bulk or /search is a 405, never a 422 about an id.
+    assert client.get(path).status_code == 404
+    assert client.get("/api/jobs/bulk").status_code == 405
+    assert client.delete("/api/jobs/search").status_code == 405
 
 
 def test_bodies_with_out_of_range_ids_are_422(client):

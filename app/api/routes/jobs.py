@@ -96,12 +96,12 @@ async def list_jobs(request: Request,
     return Response(body, media_type="application/json")
 
 
-@router.get("/{job_id}", response_model=JobOut, responses=NOT_FOUND)
+@router.get("/{job_id:int}", response_model=JobOut, responses=NOT_FOUND)
 def get_job(job_id: JobIdPath, session: SessionDep) -> JobOut:
     return JobOut.model_validate(_job_or_404(session, job_id))
 
 
-@router.post("/{job_id}/cancel", response_model=JobOut, responses=NOT_FOUND)
+@router.post("/{job_id:int}/cancel", response_model=JobOut, responses=NOT_FOUND)
 def cancel_job(job_id: JobIdPath, session: SessionDep, scheduler: SchedulerDep,
                cache: JobListCacheDep, user: WriterDep) -> JobOut:
     _job_or_404(session, job_id)
@@ -112,7 +112,7 @@ def cancel_job(job_id: JobIdPath, session: SessionDep, scheduler: SchedulerDep,
     return JobOut.model_validate(_job_or_404(session, job_id))
 
 
-@router.post("/{job_id}/retry", response_model=JobOut,
+@router.post("/{job_id:int}/retry", response_model=JobOut,
              responses={**NOT_FOUND, **TOO_MANY,
                         409: {"model": ErrorOut, "description": "job is not failed or cancelled"}})
 def retry_job(job_id: JobIdPath, session: SessionDep, settings: SettingsDep,
@@ -128,7 +128,7 @@ def retry_job(job_id: JobIdPath, session: SessionDep, settings: SettingsDep,
     return JobOut.model_validate(job)
 
 
-@router.put("/{job_id}/tags", response_model=JobOut, responses={**NOT_FOUND, **BAD_BODY})
+@router.put("/{job_id:int}/tags", response_model=JobOut, responses={**NOT_FOUND, **BAD_BODY})
 def set_tags(job_id: JobIdPath, body: TagsUpdate, session: SessionDep, settings: SettingsDep,
              cache: JobListCacheDep, user: WriterDep) -> JobOut:
     _job_or_404(session, job_id)
@@ -140,7 +140,7 @@ def set_tags(job_id: JobIdPath, body: TagsUpdate, session: SessionDep, settings:
     return job
 
 
-@router.delete("/{job_id}", response_model=JobCreated,
+@router.delete("/{job_id:int}", response_model=JobCreated,
                responses={**NOT_FOUND,
                           409: {"model": ErrorOut, "description": "job is queued or running"}})
 def delete_job(job_id: JobIdPath, session: SessionDep, cache: JobListCacheDep,
@@ -155,7 +155,7 @@ def delete_job(job_id: JobIdPath, session: SessionDep, cache: JobListCacheDep,
     return JobCreated(id=job_id)
 
 
-@router.get("/{job_id}/logs", response_model=LogTail, responses=NOT_FOUND)
+@router.get("/{job_id:int}/logs", response_model=LogTail, responses=NOT_FOUND)
 def job_logs(job_id: JobIdPath, session: SessionDep,
              offset: Annotated[int | None, Query(ge=0, le=MAX_ID, description="byte offset to "
                                                  "read from; default: the tail")] = None,
@@ -165,7 +165,7 @@ def job_logs(job_id: JobIdPath, session: SessionDep,
     return LogTail(text=text, size=size, offset=start)
 
 
-@router.get("/{job_id}/artifacts", response_model=ArtifactList, responses=NOT_FOUND)
+@router.get("/{job_id:int}/artifacts", response_model=ArtifactList, responses=NOT_FOUND)
 def list_artifacts(job_id: JobIdPath, session: SessionDep,
                    settings: SettingsDep) -> ArtifactList:
     job = _job_or_404(session, job_id)
@@ -175,7 +175,7 @@ def list_artifacts(job_id: JobIdPath, session: SessionDep,
         for name, path, size in artifacts.list_artifacts(job, settings.allowed_roots())])
 
 
-@router.get("/{job_id}/artifacts/{name:path}", response_class=FileResponse,
+@router.get("/{job_id:int}/artifacts/{name:path}", response_class=FileResponse,
             responses={**NOT_FOUND, 200: {"content": {"application/octet-stream": {}}}})
 def download_artifact(job_id: JobIdPath,
                       name: Annotated[str, Path(max_length=1000, pattern=NO_NUL)],

@@ -38,7 +38,7 @@ def _series_response(series: list[metrics.Series]) -> Response:
     return Response(body.model_dump_json(), media_type="application/json")
 
 
-@router.get("/jobs/{job_id}/metrics", response_model=MetricsOut, responses=NOT_FOUND)
+@router.get("/jobs/{job_id:int}/metrics", response_model=MetricsOut, responses=NOT_FOUND)
 def job_metrics(job_id: JobIdPath, session: SessionDep, engine: EngineDep, keys: Keys,
                 max_points: MaxPoints = None, wall_time: bool = False) -> Response:
     try:
@@ -61,7 +61,7 @@ def metric_keys(engine: EngineDep, ids: JobIds) -> MetricKeysOut:
     return MetricKeysOut(keys=metrics.metric_keys(engine, ids))
 
 
-@router.post("/jobs/{job_id}/metrics", response_model=IngestOut,
+@router.post("/jobs/{job_id:int}/metrics", response_model=IngestOut,
              responses={**NOT_FOUND, **BAD_BODY})
 def ingest_metrics(job_id: JobIdPath, body: MetricPoints, session: SessionDep,
                    engine: EngineDep, user: WriterDep) -> IngestOut:

@@ -51,7 +51,9 @@ def search_runs(session: SessionDep,
     return JobList(items=listed, total=total)
 
 
-@router.patch("/{job_id}", response_model=JobOut, responses={**NOT_FOUND, **BAD_BODY})
+# Ids are ``:int`` in every route's path, so /api/jobs/bulk and /search never match a job's
+# route: another method there is a 405, not a 422 about a job id.
+@router.patch("/{job_id:int}", response_model=JobOut, responses={**NOT_FOUND, **BAD_BODY})
 def update_run(job_id: JobIdPath, body: RunUpdate, session: SessionDep,
                settings: SettingsDep, cache: JobListCacheDep, user: WriterDep) -> JobOut:
     errors = [{**e, "loc": ["body", "add_tags", *e["loc"][1:]]}

@@ -15,7 +15,6 @@ from app.api.schemas import (BAD_BODY, MAX_ID, ErrorOut, SweepCellOut, SweepCrea
                              SweepSummary)
 from app.jobs.kinds import ConfigError
 from app.services import jobs, sweeps
-from app.storage.models import Job, Sweep
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 
@@ -23,16 +22,6 @@ SweepIdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 NOT_FOUND = {404: {"model": ErrorOut, "description": "no such sweep"}}
 TOO_MANY = {429: {"model": ErrorOut, "description": "over the submission rate or the queue "
                                                    "limits; Retry-After says when to retry"}}
-
-
-def _summary(sweep: Sweep, members: list[Job]) -> dict:
-    counts: dict[str, int] = {}
-    for job in members:
-        counts[job.status] = counts.get(job.status, 0) + 1
-    return {"id": sweep.id, "name": sweep.name, "kind": sweep.kind, "base": sweep.base,
-            "axes": sweep.axes, "launched_by": sweep.launched_by,
-            "created_at": sweep.created_at, "counts": counts, "total": len(members),
-            "status": sweeps.status_of(members) if members else "succeeded"}
 
 
 @router.post("", response_model=SweepCreated, status_code=201,
@@ -62,11 +51,11 @@ def create_sweep(body: SweepCreate, request: Request, session: SessionDep,
 def list_sweeps(session: SessionDep,
                 limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                 offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> SweepList:
-    return SweepList(items=[SweepSummary(**_summary(sweep, members)) for sweep, members
+    return SweepList(items=[SweepSummary(**sweeps.summary(sweep, members)) for sweep, members
                             in sweeps.list_sweeps(session, limit=limit, offset=offset)])
 
 
-@router.get("/{sweep_id}", response_model=SweepOut, responses=NOT_FOUND)
+@router.get("/{sweep_id:int}", response_model=SweepOut, responses=NOT_FOUND)
 def get_sweep(sweep_id: SweepIdPath, session: SessionDep, engine: EngineDep) -> SweepOut:
     try:
         seen = sweeps.view(session, engine, sweep_id)
@@ -76,11 +65,11 @@ def get_sweep(sweep_id: SweepIdPath, session: SessionDep, engine: EngineDep) -> 
                           progress_step=job.progress_step, total_steps=job.total_steps,
                           started_at=job.started_at, finished_at=job.finished_at)
              for job, cell in zip(seen.members, seen.cells, strict=True)]
-    return SweepOut(**_summary(seen.sweep, seen.members), cells=cells,
+    return SweepOut(**sweeps.summary(seen.sweep, seen.members), cells=cells,
                     table=[SweepRow(**row) for row in seen.table])
 
 
-@router.post("/{sweep_id}/retry", response_model=SweepRetried,
+@router.post("/{sweep_id:int}/retry", response_model=SweepRetried,
              responses={**NOT_FOUND, **TOO_MANY})
 def retry_sweep(sweep_id: SweepIdPath, session: SessionDep, settings: SettingsDep,
                 scheduler: SchedulerDep, cache: JobListCacheDep,
@@ -96,7 +85,7 @@ def retry_sweep(sweep_id: SweepIdPath, session: SessionDep, settings: SettingsDe
     return SweepRetried(retried=retried)
 
 
-@router.post("/{sweep_id}/cancel", response_model=SweepRetried, responses=NOT_FOUND)
+@router.post("/{sweep_id:int}/cancel", response_model=SweepRetried, responses=NOT_FOUND)
 def cancel_sweep(sweep_id: SweepIdPath, session: SessionDep, scheduler: SchedulerDep,
                  cache: JobListCacheDep, user: WriterDep) -> SweepRetried:
     """Cancel the sweep's queued and running cells (``retried`` lists them)."""
