@@ -40,9 +40,10 @@ The columns:
 
 The evaluation table (``--eval-tasks``; none with ``--eval-tasks`` alone): per task and
 thread count, the median over ``--eval-rounds`` interleaved rounds of wall-clock and CPU
-seconds (the whole process's CPU time, so the physics threads count) of
-``evaluate(expert, task)``, batched and through gymnasium's step ("gym step"), and the
-batched path's speed-up in CPU seconds; both paths give the same returns, which it checks.
+seconds (the whole process's CPU time, so the physics threads count) of the evaluation
+protocol's episodes of the task's shipped expert (``reprdice.evaluation.protocol``'s seeds),
+batched and through gymnasium's step ("gym step"), and the batched path's speed-up in CPU
+seconds; both paths give the same returns, which it checks.
 """
 
 from __future__ import annotations
@@ -60,14 +61,14 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from reprdice.algos.base import ImitationData
-from reprdice.evaluation.episodes import run_episodes
-from reprdice.evaluation.protocol import EVAL_EPISODES, EVAL_SEED_OFFSET
-from reprdice.experts import load_policy
 from reprdice.algos.repr_valuedice import ReprValueDICE, ReprValueDICEConfig
 from reprdice.algos.representation import RepresentationConfig, make_learner
 from reprdice.algos.representation_artifact import Representation
 from reprdice.algos.valuedice import ValueDICE, ValueDICEConfig
 from reprdice.data import EpisodeDataset, Normalizer
+from reprdice.evaluation.episodes import run_episodes
+from reprdice.evaluation.protocol import EVAL_EPISODES, EVAL_SEED_OFFSET
+from reprdice.experts import load_policy
 from reprdice.nets import DynamicsRepresentation, flush_denormals
 
 # The authors' code, measured once on a 2-core CPU at these sizes: updates/s on 1 and 2
