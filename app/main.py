@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.api.deps import get_principal
 from app.api.guards import PageLogin, RequestGuard
-from app.api.routes import data, jobs, metrics, runs, session, sweeps, system, viewer
+from app.api.routes import data, jobs, login, metrics, runs, sweeps, system, viewer
 from app.api.schemas import ErrorOut
 from app.jobs.executors import Executor, make_executor
 from app.jobs.scheduler import Scheduler
@@ -112,7 +112,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     for router in (runs.router, jobs.router, sweeps.router, metrics.router, data.router,
                    system.router, viewer.router):
         app.include_router(router, dependencies=authenticated, responses=COMMON_RESPONSES)
-    app.include_router(session.router, responses=COMMON_RESPONSES)
+    app.include_router(login.router, responses=COMMON_RESPONSES)
     app.include_router(viewer.proxy)
 
     @app.exception_handler(TooMany)

@@ -73,7 +73,8 @@ def make_vector(name: str, num_envs: int, **options: Any) -> gym.vector.VectorEn
     """``num_envs`` copies of a task stepped in lock-step in this process.
 
     Synchronous on purpose: a MuJoCo step costs microseconds, so worker processes would
-    cost more in pickling than they save, and batching the policy is where time goes.
+    cost more in pickling than they save. (Evaluation of the plain MuJoCo tasks steps MuJoCo
+    directly, :mod:`reprdice.envs.mujoco_batch`, without gymnasium's per-step overhead.)
     """
     return gym.vector.SyncVectorEnv(
         [lambda: make(name, **options) for _ in range(num_envs)],

@@ -11,51 +11,15 @@ Select with ``-m browser``. CI installs chromium; elsewhere the test skips witho
 
 from __future__ import annotations
 
-import json
 import os
-import re
-import signal
-import socket
-import subprocess
-import sys
-import urllib.request
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from browser_support import CHROMIUM, CHROMIUM_ARGS, Dashboard, serve_dashboard
 from conftest import wait_for
 
 pytestmark = pytest.mark.browser
-
-CHROMIUM = "/usr/bin/chromium"
-# No network beyond loopback here: keep chromium from reaching for updates or sync.
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-@dataclass(frozen=True)
-class Dashboard:
-    url: str
-    token: str
-    """The token the server made and printed at start-up (none was configured)."""
-
-    def call(self, path: str, body: dict | None = None) -> dict:
-        """The API the way a script calls it: the token as a bearer header."""
-        request = urllib.request.Request(
-            f"{self.url}{path}", method="GET" if body is None else "POST",
-            headers={"Content-Type": "application/json",
-                     "Authorization": f"Bearer {self.token}"},
-            data=None if body is None else json.dumps(body).encode())
-        with urllib.request.urlopen(request, timeout=10) as response:
-            return json.load(response)
 
 
 def _submit(server: Dashboard, kind: str, config: dict) -> int:
@@ -65,43 +29,7 @@ def _submit(server: Dashboard, kind: str, config: dict) -> int:
 
 @pytest.fixture
 def server(tmp_path, tiny_expert_dataset):
-    if not Path(CHROMIUM).exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} is missing; .ci/run must install Debian's chromium")
-        pytest.skip(f"{CHROMIUM} not installed")
-    port, viewer_port = _free_port(), _free_port()
-    log = (tmp_path / "server.log").open("wb")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-         "--viewer-port", str(viewer_port), "--runs-dir", str(tmp_path / "runs"),
-         "--data-root", str(tiny_expert_dataset.parent)],
-        stdout=log, stderr=subprocess.STDOUT,
-        env={**{k: v for k, v in os.environ.items() if not k.startswith("REPRDICE_TOKEN")},
-             "OMP_NUM_THREADS": "1"})
-    base = f"http://127.0.0.1:{port}"
-
-    def printed_token() -> str | None:
-        assert process.poll() is None, (tmp_path / "server.log").read_text()
-        found = re.search(r"\?token=([A-Za-z0-9_-]+)", (tmp_path / "server.log").read_text())
-        return found and found.group(1)
-
-    dashboard = Dashboard(base, wait_for(printed_token, timeout_s=60, what="the start-up line"))
-
-    def healthy() -> bool:
-        try:
-            return dashboard.call("/api/health")["status"] == "ok"
-        except OSError:
-            assert process.poll() is None, (tmp_path / "server.log").read_text()
-            return False
-
-    wait_for(healthy, timeout_s=60, what="server start")
-    yield dashboard
-    process.send_signal(signal.SIGINT)
-    try:
-        process.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        process.kill()
-    log.close()
+    yield from serve_dashboard(tmp_path, ["--data-root", str(tiny_expert_dataset.parent)])
 
 
 def test_launch_watch_curve_and_open_inspector(server, tiny_expert_dataset):

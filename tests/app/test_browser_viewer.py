@@ -7,91 +7,20 @@ Select with ``-m browser``. CI installs chromium; elsewhere the test skips witho
 
 from __future__ import annotations
 
-import json
-import os
-import re
-import signal
-import socket
-import subprocess
-import sys
-import urllib.request
-from pathlib import Path
 
 import pytest
 
+from browser_support import CHROMIUM, CHROMIUM_ARGS, Dashboard, serve_dashboard
 from conftest import wait_for
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = "/usr/bin/chromium"
-# No network beyond loopback here: keep chromium from reaching for updates or sync.
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 SWITCHES = 10
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-class Dashboard:
-    def __init__(self, url: str, token: str) -> None:
-        self.url, self.token = url, token
-
-    def call(self, path: str, body: dict | None = None) -> dict:
-        """The API the way a script calls it: the token as a bearer header."""
-        request = urllib.request.Request(
-            f"{self.url}{path}", method="GET" if body is None else "POST",
-            headers={"Content-Type": "application/json",
-                     "Authorization": f"Bearer {self.token}"},
-            data=None if body is None else json.dumps(body).encode())
-        with urllib.request.urlopen(request, timeout=10) as response:
-            return json.load(response)
 
 
 @pytest.fixture
 def server(tmp_path):
-    if not Path(CHROMIUM).exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} is missing; .ci/run must install Debian's chromium")
-        pytest.skip(f"{CHROMIUM} not installed")
-    port, viewer_port = _free_port(), _free_port()
-    log_path = tmp_path / "server.log"
-    log = log_path.open("wb")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-         "--viewer-port", str(viewer_port), "--runs-dir", str(tmp_path / "runs")],
-        stdout=log, stderr=subprocess.STDOUT,
-        env={**{k: v for k, v in os.environ.items() if not k.startswith("REPRDICE_TOKEN")},
-             "OMP_NUM_THREADS": "1"})
-
-    def printed_token() -> str | None:
-        assert process.poll() is None, log_path.read_text()
-        found = re.search(r"\?token=([A-Za-z0-9_-]+)", log_path.read_text())
-        return found and found.group(1)
-
-    dashboard = Dashboard(f"http://127.0.0.1:{port}",
-                          wait_for(printed_token, timeout_s=60, what="the start-up line"))
-
-    def healthy() -> bool:
-        try:
-            return dashboard.call("/api/health")["status"] == "ok"
-        except OSError:
-            assert process.poll() is None, log_path.read_text()
-            return False
-
-    wait_for(healthy, timeout_s=60, what="server start")
-    dashboard.log = log_path
-    yield dashboard
-    process.send_signal(signal.SIGINT)
-    try:
-        process.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        process.kill()
-    log.close()
+    yield from serve_dashboard(tmp_path)
 
 
 def _rendered_run(server: Dashboard, steps: int) -> int:

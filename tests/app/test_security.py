@@ -353,6 +353,10 @@ def test_the_jobs_list_carries_no_unbounded_field(client, app):
     from app.storage.models import Job
 
     job_id = _submit(client)
+    # Once the job is over, nothing else writes its row: the long error stays as set here.
+    client.post(f"/api/jobs/{job_id}/cancel")
+    wait_for(lambda: client.get(f"/api/jobs/{job_id}").json()["status"] == "cancelled",
+             timeout_s=60, what="the job to be cancelled")
     with app.state.sessions() as session:
         session.get(Job, job_id).error = "e" * 100_000
         session.commit()
