@@ -11,6 +11,7 @@ import argparse
 import importlib.metadata
 import re
 import sys
+import sysconfig
 from pathlib import Path
 
 # The environment's own installers: present in every venv, never imported by reprdice.
@@ -33,10 +34,18 @@ def read_lock(path: Path) -> dict[str, str]:
     return pins
 
 
+def installed() -> list[importlib.metadata.Distribution]:
+    """The distributions installed in this environment's site-packages: not those a package
+    vendors on a path of its own (Ray puts its own psutil and colorama on sys.path once it
+    is imported), which pip neither installed nor can."""
+    paths = sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
+    return list(importlib.metadata.distributions(path=paths))
+
+
 def unlocked(pins: dict[str, str], allowed: set[str]) -> list[str]:
     """What this environment holds that the lock does not pin, or pins at another version."""
     problems = []
-    for dist in importlib.metadata.distributions():
+    for dist in installed():
         name = canonical(dist.metadata["Name"])
         if name in INSTALLERS or name in allowed:
             continue

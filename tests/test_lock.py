@@ -71,8 +71,14 @@ def test_the_lock_check_names_what_the_lock_does_not_pin(tmp_path):
     assert any(p.startswith("pytest ") and "the lock pins 0.0.1" in p for p in problems)
     assert any("torch" in p and "not in the lock" in p for p in problems)
     # This environment was installed from a lock (the CPU one where torch is a CPU build):
-    # nothing outside it.
+    # nothing outside it, even with Ray imported, which puts the psutil and colorama it
+    # vendors on sys.path (pip installed neither).
+    import importlib.util
+
     import torch
+
+    if importlib.util.find_spec("ray") is not None:
+        import ray  # noqa: F401
 
     used = "cpu.txt" if torch.__version__.endswith("+cpu") else "cuda.txt"
     installed = check.unlocked(check.read_lock(ROOT / "requirements" / used),
