@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import load_script
 from reprdice.data import save_dataset
 from reprdice.data.synthetic import linear_system_episodes
 
@@ -25,13 +26,7 @@ def _run(*args: str) -> str:
 
 
 def _load_benchmark(name: str):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_script(ROOT / "benchmarks" / f"{name}.py", f"benchmark_{name}")
 
 
 def test_every_reproduction_budget_gives_valid_runs_of_every_algorithm(tmp_path):

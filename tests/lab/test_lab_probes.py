@@ -3,22 +3,18 @@ research tools, not product: these checks keep them runnable, no more."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import load_script
+
 LAB = Path(__file__).resolve().parents[2] / "lab"  # tests/lab/ is two below the repository
 
 
 def _load_probe(name: str):
-    spec = importlib.util.spec_from_file_location(f"lab_{name}", LAB / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_script(LAB / f"{name}.py", f"lab_{name}")
 
 
 def test_dice_toy_table_measures_each_run_and_refuses_bad_specs(capsys):
