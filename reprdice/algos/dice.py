@@ -42,6 +42,7 @@ from reprdice.nets import TanhGaussianActor
 # Added to input gradients before their norm, as in the ValueDICE code: keeps the norm's
 # own gradient finite where the input gradient is exactly zero.
 GRAD_EPS = float(torch.finfo(torch.float32).eps)
+PENALTY_POINTS = ("reference", "expert_policy")  # the schemes of penalty_points
 
 
 def log_mean_exp(values: torch.Tensor, log_weights: torch.Tensor | None = None) -> torch.Tensor:
@@ -100,6 +101,34 @@ def interpolate(first: torch.Tensor, second: torch.Tensor,
     """Row-wise random convex combinations u * first + (1 - u) * second, u ~ U(0, 1)."""
     u = torch.rand((first.shape[0], 1), generator=generator, device=first.device, dtype=first.dtype)
     return u * first + (1.0 - u) * second
+
+
+def penalty_points(data_pairs: torch.Tensor, policy_pairs: torch.Tensor, scheme: str,
+                   generator: torch.Generator | None,
+                   replay_pairs: torch.Tensor | None = None,
+                   replay_policy_pairs: torch.Tensor | None = None) -> torch.Tensor:
+    """Where the critic's gradient penalty is taken, (P, dim), for both DICE learners.
+
+    ``data_pairs`` are the expert (s, a), ``policy_pairs`` the policy's (s', a' ~ pi(s')) of
+    the same rows (detached by the caller). ``scheme`` (:data:`PENALTY_POINTS`):
+
+    - ``"reference"`` (ValueDICE's code): each kind of pair interpolated with its replay
+      counterpart, expert (s, a) with replay (s, a) and expert (s', a') with replay
+      (s', a'), 2B points; without replay rows the counterpart is the same batch in a random
+      order, i.e. pairs of independent expert rows and of independent policy pairs.
+    - ``"expert_policy"``: expert (s, a) with the policy's (s', a') of the same row, B
+      points, on the segments between the two distributions the objective compares (the
+      WGAN-GP reading; replay rows are not used).
+    """
+    if scheme == "expert_policy":
+        return interpolate(data_pairs, policy_pairs, generator)
+    if scheme != "reference":
+        raise ValueError(f"unknown penalty_points {scheme!r}; choose from {PENALTY_POINTS}")
+    if replay_pairs is None:
+        order = torch.randperm(len(data_pairs), generator=generator, device=data_pairs.device)
+        replay_pairs, replay_policy_pairs = data_pairs[order], policy_pairs[order]
+    return torch.cat([interpolate(data_pairs, replay_pairs, generator),
+                      interpolate(policy_pairs, replay_policy_pairs, generator)])
 
 
 def relu_mlp_input_gradient(net: nn.Sequential, inputs: torch.Tensor,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from reprdice.algos.dice import PENALTY_POINTS
 from reprdice.config import Config, option
 from reprdice.nets import PRECISIONS
 
@@ -39,6 +40,10 @@ class DICEOptions(Config):
     gradient_penalty_target: float = option(1.0, ge=0.0)
     """Input-gradient norm t the penalty (||g|| - t)^2 pulls towards: 1 (the reference's
     WGAN-GP), 0 (zero-centred) or a slope in between."""
+    penalty_points: str = option("reference", choices=PENALTY_POINTS)
+    """Where the gradient penalty is taken: interpolates of expert (s, a) with other expert
+    (or replay) pairs and of policy (s', a') with other policy pairs (ValueDICE's reference
+    code), or of each expert (s, a) with the policy's (s', a') of its row."""
     orthogonal_reg: float = option(1e-4, ge=0.0)
     """Weight of the orthogonal regulariser on the actor."""
     reference_actor: bool = True

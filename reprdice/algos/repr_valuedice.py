@@ -31,11 +31,17 @@ Deviations from the paper and the authors' code:
 - log E[exp(.)] in place of the paper's E[exp(.)] (:mod:`reprdice.algos.dice`).
 - Both players step on gradients from one graph (ValueDICE's reference); the paper's
   Algorithm 1 alternates them, ``update_order="alternating"`` (:mod:`reprdice.algos.minmax`).
-- The gradient penalty applies to the input gradient of f_xi + phi^T omega, at interpolates
-  of expert (s, a) and policy (s', a') pairs, the way ValueDICE penalises its whole nu. The
-  authors' code penalises f_xi alone (it evaluates phi at the interpolates under no_grad,
-  where it changes nothing); ``penalize_features=False`` does that.
-- ``f_hidden=()`` leaves f_xi out (the paper's Q before its practical f_xi), a control; the
+- The gradient penalty applies to the input gradient of f_xi + phi^T omega, the way
+  ValueDICE penalises its whole nu, at the points ValueDICE's reference takes them
+  (``penalty_points="reference"``: expert (s, a) with other expert pairs, policy (s', a')
+  with other policy pairs, :func:`reprdice.algos.dice.penalty_points`), so that a
+  ReprValueDICE-vs-ValueDICE comparison differs in Q alone; ``"expert_policy"`` takes them
+  between each expert (s, a) and the policy's (s', a') of its row. The authors' code
+  penalises f_xi alone (it evaluates phi at the interpolates under no_grad, where it changes
+  nothing); ``penalize_features=False`` does that.
+- Controls: ``f_input="state"`` gives f_xi the state alone, so Q's preference among actions
+  lies in phi^T omega only; ``f_hidden=()`` leaves f_xi out (the paper's Q before its
+  practical f_xi, which also drops the -log zeta(s, a) term that f_xi stands for). The
   actor is ValueDICE's reference actor (:func:`reprdice.nets.reference_actor`).
 """
 
@@ -49,7 +55,7 @@ from torch import nn
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.dice import (action_anchor, dice_objective, gradient_norm_penalty,
-                                 input_gradient, interpolate, relu_mlp_input_gradient)
+                                 input_gradient, penalty_points, relu_mlp_input_gradient)
 from reprdice.algos.dice_options import DICEOptions
 from reprdice.algos.feature_tables import FeatureTables
 from reprdice.algos.minmax import MinMaxUpdate
@@ -60,6 +66,7 @@ from reprdice.data import Batch, Normalizer, TransitionSampler
 from reprdice.nets import autocast, make_actor, orthogonal_regularization
 
 NORMALIZERS = ("representation", "expert")
+F_INPUTS = ("state_action", "state")
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,10 @@ class ReprValueDICEConfig(DICEOptions):
     """Hidden layer widths of f_xi, the free part of Q. Empty, (), leaves it out:
     Q = phi(s,a)^T omega - log(mu(s)^T theta + 1 - gamma), all of its action dependence in
     the representation's span."""
+    f_input: str = option("state_action", choices=F_INPUTS)
+    """What f_xi sees: (s, a), the paper's, or the state alone, a control that leaves all of
+    Q's preference among actions to phi(s,a)^T omega while keeping a learned free term
+    outside the representation's span."""
     dual_lr: float = option(1e-3, gt=0.0)
     """Adam learning rate of omega, theta and xi."""
     penalize_features: bool = True
@@ -125,8 +136,10 @@ class ReprValueDICE(MinMaxUpdate):
             self.actor = make_actor(obs_dim, data.act_dim, config.actor_hidden,
                                     config.reference_actor).to(device)
             # None: Q has no free part (f_hidden=()), f_xi = 0.
-            self.f = (q_network(obs_dim, data.act_dim, config.f_hidden).to(device)
+            f_actions = data.act_dim if config.f_input == "state_action" else 0
+            self.f = (q_network(obs_dim, f_actions, config.f_hidden).to(device)
                       if config.f_hidden else None)
+        self.obs_dim = obs_dim
         self.omega = nn.Parameter(torch.zeros(representation.feature_dim, device=device))
         self.theta_raw = nn.Parameter(torch.zeros(representation.feature_dim, device=device))
         self.dual_optimizer = adam(self.dual_parameters(), lr=config.dual_lr)
@@ -182,11 +195,26 @@ class ReprValueDICE(MinMaxUpdate):
         log_arg = log_argument(self.features.mu(observations), self.theta_raw, self.config.gamma)
         return repr_q(self._f_values(pairs), self._phi_omega(pairs), log_arg)
 
+    def _f_inputs(self, pairs: torch.Tensor) -> torch.Tensor:
+        # f_input="state": f_xi sees the state part of (s, a) only.
+        return pairs[:, :self.obs_dim] if self.config.f_input == "state" else pairs
+
     def _f_values(self, pairs: torch.Tensor) -> torch.Tensor:
         """f_xi(s, a), (N,), float32; zeros when Q has no free part."""
         if self.f is None:
             return pairs.new_zeros(len(pairs), dtype=torch.float32)
-        return self.f(pairs).float().squeeze(-1)
+        return self.f(self._f_inputs(pairs)).float().squeeze(-1)
+
+    def _f_input_gradient(self, points: torch.Tensor) -> torch.Tensor:
+        """grad_(s,a) f_xi at ``points``, (N, dim of (s, a)): zero in a where f_xi sees s only,
+        zero everywhere without f_xi."""
+        if self.f is None:
+            return torch.zeros_like(points)
+        gradient = input_gradient(self.f, self._f_inputs(points))
+        if gradient.shape[-1] < points.shape[-1]:
+            gradient = torch.cat([gradient, gradient.new_zeros(
+                len(points), points.shape[-1] - gradient.shape[-1])], -1)
+        return gradient
 
     def dual_parameters(self) -> list[nn.Parameter]:
         return [self.omega, self.theta_raw, *(self.f.parameters() if self.f is not None else ())]
@@ -215,9 +243,9 @@ class ReprValueDICE(MinMaxUpdate):
             phi_omega_policy = self._phi_omega(policy_pairs)
             penalty = None
             if dual:
-                points = interpolate(expert_pairs, policy_pairs[:n].detach(), self.noise)
-                gradient = (input_gradient(self.f, points) if self.f is not None
-                            else torch.zeros_like(points))
+                points = penalty_points(expert_pairs, policy_pairs[:n].detach(),
+                                        c.penalty_points, self.noise)
+                gradient = self._f_input_gradient(points)
                 if c.penalize_features:
                     # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
                     omega_scaled = self.omega * phi_head.scale

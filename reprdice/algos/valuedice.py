@@ -21,7 +21,9 @@ batch's transitions); the
 actor is the reference's too (orthogonal initialisation, log-std squashed by tanh into
 [-5, 2], :func:`reprdice.nets.reference_actor`); actions of the policy are reparameterised
 samples; the gradient penalty (weight 10) is (||grad Q|| - 1)^2 at random
-interpolates of expert and replay (s, a) and of expert and replay (s', a'); the orthogonal
+interpolates of expert and replay (s, a) and of expert and replay (s', a')
+(``penalty_points="reference"``, :func:`reprdice.algos.dice.penalty_points`, the default of
+both DICE learners, so that they are regularised on the same segments); the orthogonal
 regulariser (1e-4) covers every layer of the actor; states are normalised with expert
 statistics; a true termination leads to an absorbing state (bootstrapping is never masked).
 
@@ -44,7 +46,7 @@ from typing import Any
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.dice import action_anchor, dice_objective, gradient_penalty, interpolate
+from reprdice.algos.dice import action_anchor, dice_objective, gradient_penalty, penalty_points
 from reprdice.algos.dice_options import DICEOptions
 from reprdice.algos.minmax import MinMaxUpdate
 from reprdice.data import Batch, Normalizer, TransitionSampler
@@ -152,13 +154,9 @@ class ValueDICE(MinMaxUpdate):
                 pairs.insert(2, pairs[1])
             penalty = None
             if dual:
-                if replay is not None:
-                    other, other_next = pairs[3], pairs[4].detach()
-                else:
-                    order = torch.randperm(n, generator=self.noise, device=self.device)
-                    other, other_next = pairs[0][order], pairs[1].detach()[order]
-                points = torch.cat([interpolate(pairs[0], other, self.noise),
-                                    interpolate(pairs[1].detach(), other_next, self.noise)])
+                points = penalty_points(
+                    pairs[0], pairs[1].detach(), c.penalty_points, self.noise,
+                    *((pairs[3], pairs[4].detach()) if replay is not None else ()))
                 penalty = gradient_penalty(self.q, points, c.gradient_penalty_target).float()
             with torch.set_grad_enabled(policy):
                 orthogonal = orthogonal_regularization(self.actor).float()

@@ -13,7 +13,8 @@ import torch
 from torch import nn
 
 from algo_support import build, run, tiny_data
-from reprdice.algos.dice import action_anchor, dice_objective, gradient_penalty, log_mean_exp
+from reprdice.algos.dice import (action_anchor, dice_objective, gradient_penalty, log_mean_exp,
+                                 penalty_points)
 from reprdice.algos.minmax import minmax_step
 from reprdice.algos.repr_valuedice import (ReprValueDICE, ReprValueDICEConfig, log_argument,
                                            repr_q)
@@ -705,3 +706,71 @@ def test_bc_anchor_joins_the_actor_loss_only_and_pulls_the_actor_to_the_expert(n
     early = np.mean([m[key] for m in history[:20]])
     late = np.mean([m[key] for m in history[-20:]])
     assert late < 0.5 * early
+
+
+def test_penalty_points_lie_on_the_segments_of_their_scheme():
+    # Expert pairs on the line y = 0, policy pairs on y = 1, x distinct per row.
+    n = 64
+    data = torch.stack([torch.arange(n, dtype=torch.float32), torch.zeros(n)], -1)
+    policy = torch.stack([torch.arange(n, dtype=torch.float32) + 0.5, torch.ones(n)], -1)
+    generator = torch.Generator().manual_seed(0)
+    reference = penalty_points(data, policy, "reference", generator)
+    assert reference.shape == (2 * n, 2)
+    # Expert with expert, policy with policy: never between the two kinds.
+    assert torch.all(reference[:n, 1] == 0) and torch.all(reference[n:, 1] == 1)
+    # Interpolates of two different rows: some points fall strictly between integers.
+    assert (reference[:n, 0] - reference[:n, 0].round()).abs().max() > 0.1
+    between = penalty_points(data, policy, "expert_policy", generator)
+    assert between.shape == (n, 2)
+    u = 1.0 - between[:, 1]  # the weight of the expert pair of each row
+    assert torch.all((u >= 0) & (u <= 1)) and u.std() > 0.1
+    torch.testing.assert_close(between[:, 0], u * data[:, 0] + (1 - u) * policy[:, 0])
+    # Replay rows on y = -1 (pairs) and y = 2 (their policy pairs), each row's x its own.
+    replay = data - torch.tensor([0.0, 1.0])
+    replay_policy = policy + torch.tensor([0.0, 1.0])
+    with_replay = penalty_points(data, policy, "reference", generator, replay, replay_policy)
+    torch.testing.assert_close(with_replay[:n, 0], data[:, 0])  # row i with replay row i
+    assert torch.all((with_replay[:n, 1] >= -1) & (with_replay[:n, 1] <= 0))
+    assert torch.all((with_replay[n:, 1] >= 1) & (with_replay[n:, 1] <= 2))
+    with pytest.raises(ValueError, match="penalty_points"):
+        penalty_points(data, policy, "elsewhere", generator)
+
+
+@pytest.mark.parametrize("scheme", ["reference", "expert_policy"])
+def test_both_dice_learners_take_the_penalty_where_their_config_says(scheme, monkeypatch):
+    from reprdice.algos import repr_valuedice, valuedice
+
+    seen = []
+    for name, module in (("valuedice", valuedice), ("reprdice", repr_valuedice)):
+        original = module.penalty_points
+
+        def spy(data, policy, given, generator, *replay, _original=original, _name=name):
+            points = _original(data, policy, given, generator, *replay)
+            seen.append((_name, given, data.shape, policy.shape, points.shape))
+            return points
+        monkeypatch.setattr(module, "penalty_points", spy)
+        learner = _dice_learner(name, penalty_points=scheme)
+        learner.update(learner.next_batch())
+    assert [s[:2] for s in seen] == [("valuedice", scheme), ("reprdice", scheme)]
+    # The same kinds of pairs, the same number of points for both learners.
+    assert seen[0][2:] == seen[1][2:]
+
+
+def test_f_on_the_state_alone_leaves_the_action_preference_to_phi_omega():
+    learner = _repr_learner(f_input="state")
+    assert learner.f[0].in_features == learner.obs_dim
+    s = learner.expert.table.observations[:8]
+    act_dim = learner.expert.table.actions.shape[1]
+    a1, a2 = torch.full((8, act_dim), -0.5), torch.full((8, act_dim), 0.7)
+    with torch.no_grad():
+        assert torch.equal(learner.q_values(s, a1), learner.q_values(s, a2))  # omega = 0
+        learner.omega.fill_(1.0)
+        assert not torch.allclose(learner.q_values(s, a1), learner.q_values(s, a2))
+    # The penalty's gradient has no action part from f_xi, and the update runs.
+    points = torch.cat([s, a1], -1)
+    gradient = learner._f_input_gradient(points)
+    assert gradient.shape == points.shape
+    assert torch.all(gradient[:, learner.obs_dim:] == 0)
+    assert gradient[:, :learner.obs_dim].abs().sum() > 0
+    metrics = learner.update(learner.next_batch())
+    assert torch.isfinite(metrics["reprvaluedice/dual_loss"])
