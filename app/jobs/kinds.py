@@ -171,12 +171,9 @@ def outputs_of(kind: str, config: dict[str, Any], run_dir: Path) -> list[Path]:
     the dataset file."""
     outputs = [run_dir]
     if kind == "collect" and config.get("task"):
-        from reprdice.experts.collect import default_dataset_path
+        from reprdice.training.jobs import default_collect_path
 
-        options = options_of(kind, config)
-        outputs.append(default_dataset_path(options.task, options.quality,
-                                            options.episode_count, options.seed,
-                                            options.dynamics, options.actions))
+        outputs.append(default_collect_path(options_of(kind, config)))
     return outputs
 
 

@@ -35,7 +35,13 @@ up on true next states (first term) and down on negatives (second).
 - States are normalised with statistics of D and carry the absorbing indicator: ReprValueDICE
   evaluates Q, hence phi and mu, on absorbing states.
 - The held-out diagnostics (:mod:`reprdice.evaluation.ranking`) are computed on a seeded
-  fraction of D that is never trained on.
+  fraction of D that is never trained on, over all of it and, with auxiliary data, over
+  its expert and auxiliary rows apart.
+- Counterfactual negatives (``counterfactual_weight`` beta > 0, not in the paper): data
+  collected from a simulator can carry, per row, the next states s~'_k that perturbed
+  actions a~_k would have led to from the same s; the loss then adds
+  beta mean_i mean_k (phi_i^T mu(s~'_ik))^2 (:func:`counterfactual_term`), the same
+  quadratic form as the negatives' term, at exactly the states that tell a from a~.
 """
 
 from __future__ import annotations
@@ -50,8 +56,7 @@ import torch
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.config import Config, option
 from reprdice.data import Normalizer, Transitions, TransitionSampler
-from reprdice.evaluation.ranking import (action_ranking_accuracy, ranking_accuracy,
-                                         ranking_actions)
+from reprdice.evaluation.ranking import ranking_actions, ranking_diagnostics, swap_accuracy
 from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast
 
 NEGATIVE_SOURCES = ("expert", "all")
@@ -88,6 +93,11 @@ class RepresentationConfig(Config):
     """Random states each held-out transition is ranked against."""
     precision: str = option("float32", choices=PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
+    counterfactual_weight: float = option(0.0, ge=0.0)
+    """beta: weight of the counterfactual negatives, beta mean_k (phi(s,a)^T mu(s~'_k))^2
+    per row over the next states s~'_k the simulator gave under perturbed actions (data
+    collected with ``counterfactuals``); 0 leaves them out (the paper's loss). Not in the
+    paper: this product's extension for data from a simulator."""
 
 
 def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,
@@ -121,12 +131,34 @@ def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,
                   "repr/negative_mean": negative_mean.mean().detach()}
 
 
+def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
+                        valid: torch.Tensor, product_scale: float = 1.0
+                        ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """mean over the ``valid`` rows i of mean_k (phi_i^T mu(s~'_ik))^2, the loss's own
+    quadratic form at each row's counterfactual next states; returns (term, metrics).
+
+    ``phi``: (B, k); ``mu_counterfactual``: (B, K, k); ``valid``: (B,) bool, the rows that
+    have counterfactuals (not absorbing, not terminal). With this term at weight beta the
+    minimiser of the loss becomes P(s'|s,a) / (p_n(s') + beta q_i(s')), q_i the row's
+    counterfactual distribution: phi^T mu is pushed down exactly where other actions from
+    the same state lead, which is what tells actions apart. Zero when no row is valid.
+    """
+    scores = torch.einsum("bk,bjk->bj", phi, mu_counterfactual).float() * product_scale
+    weights = valid.to(scores.dtype)
+    count = weights.sum().clamp_min(1.0)
+    term = (scores.pow(2).mean(1) * weights).sum() / count
+    return term, {"repr/counterfactual_term": term.detach(),
+                  "repr/counterfactual_mean": ((scores.mean(1) * weights).sum() / count).detach()}
+
+
 class RepresentationLearner:
     """Holds phi, mu, their optimiser and samplers; one ``update`` is one gradient step."""
 
     def __init__(self, config: RepresentationConfig, transitions: Transitions,
                  negative_states: np.ndarray, reuse_next_states: bool, seed: int,
-                 device: torch.device) -> None:
+                 device: torch.device, expert_rows: int | None = None) -> None:
+        """``expert_rows``: the first rows of ``transitions`` that are expert data, the rest
+        auxiliary (None: a single source); the diagnostics are then also reported per source."""
         self.config, self.device = config, torch.device(device)
         self.normalizer = Normalizer.fit(transitions.observations, absorbing=True)
         rng = np.random.default_rng([seed, 1])
@@ -140,6 +172,10 @@ class RepresentationLearner:
         self.reuse_next_states = reuse_next_states and config.in_batch_negatives
         self.negative_states = torch.as_tensor(self.normalizer(negative_states), device=self.device)
         self.negative_generator = torch_generator(seed, 2, self.device)
+        self.counterfactuals = self._counterfactual_table(transitions, train_rows)
+        if config.counterfactual_weight > 0 and self.counterfactuals is None:
+            raise ValueError("counterfactual_weight > 0 needs data collected with "
+                             "counterfactuals (reprdice collect --counterfactuals K)")
         self.held_out = None
         if len(held_out):
             norm = self.normalizer
@@ -148,37 +184,73 @@ class RepresentationLearner:
                 norm(transitions.observations[held_out]), transitions.actions[held_out],
                 norm(transitions.next_observations[held_out]), norm(negative_states[ranking])))
             # Drawn after everything else from rng, so the split and the states stay as before.
-            self.ranking_actions = tuple(
-                torch.as_tensor(a, device=self.device)
-                for a in ranking_actions(transitions.actions[held_out], rng))
+            self.ranking_actions = [torch.as_tensor(a, device=self.device)
+                                    for a in ranking_actions(transitions.actions[held_out], rng)]
+            self.held_out_counterfactuals = self._counterfactual_table(transitions, held_out)
+            # Which held-out rows are expert data, when there is auxiliary data besides.
+            self.held_out_sources = {}
+            if expert_rows is not None and 0 < expert_rows < len(transitions):
+                is_expert = torch.as_tensor(held_out < expert_rows, device=self.device)
+                self.held_out_sources = {"expert_": is_expert, "auxiliary_": ~is_expert}
         obs_dim, act_dim = transitions.observations.shape[1], transitions.actions.shape[1]
         with seeded(seed):
             self.nets = DynamicsRepresentation(obs_dim, act_dim, config.feature_dim,
                                                config.hidden).to(self.device)
         self.optimizer = adam(self.nets.parameters(), lr=config.lr)
 
-    def next_batch(self) -> tuple[Any, torch.Tensor | None]:
-        batch = self.sampler.sample()
-        if self.reuse_next_states:
-            return batch, None
-        index = torch.randint(len(self.negative_states), (self.config.batch_size,),
-                              generator=self.negative_generator, device=self.device)
-        return batch, self.negative_states.index_select(0, index)
+    def _counterfactual_table(self, transitions: Transitions, rows: np.ndarray
+                              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+        """(actions (R, K, act_dim), normalised next states (R, K, obs_dim), valid (R,)) of
+        ``rows``, NaN replaced by 0 where a row has none; None for data without them."""
+        if transitions.counterfactual_next_observations is None:
+            return None
+        valid = transitions.has_counterfactuals[rows]
+        actions = np.nan_to_num(transitions.counterfactual_actions[rows])
+        following = np.nan_to_num(self.normalizer(transitions.counterfactual_next_observations[rows]))
+        return tuple(torch.as_tensor(np.ascontiguousarray(a), device=self.device)
+                     for a in (actions, following.astype(np.float32), valid))
 
-    def update(self, batch: tuple[Any, torch.Tensor | None]) -> dict[str, torch.Tensor]:
-        transitions, negatives = batch
+    def next_batch(self) -> tuple[Any, torch.Tensor | None, tuple[torch.Tensor, torch.Tensor] | None]:
+        """The batch, its negatives (None: the other rows' next states) and, with
+        ``counterfactual_weight``, its rows' counterfactual next states and validity."""
+        index = self.sampler.sample_index()
+        batch = self.sampler.take(index)
+        counterfactual = None
+        if self.config.counterfactual_weight > 0:
+            _, following, valid = self.counterfactuals
+            counterfactual = following.index_select(0, index), valid.index_select(0, index)
+        if self.reuse_next_states:
+            return batch, None, counterfactual
+        negatives = torch.randint(len(self.negative_states), (self.config.batch_size,),
+                                  generator=self.negative_generator, device=self.device)
+        return batch, self.negative_states.index_select(0, negatives), counterfactual
+
+    def update(self, batch: tuple[Any, torch.Tensor | None, Any]) -> dict[str, torch.Tensor]:
+        transitions, negatives, counterfactual = batch
         phi_head, mu_head = self.nets.phi_net, self.nets.mu_net
+        scale = phi_head.scale * mu_head.scale
         with autocast(self.config.precision, self.device):
             phi = phi_head.unscaled(torch.cat([transitions.observations, transitions.actions], -1))
-            if negatives is None:
-                mu_next, mu_negative = mu_head.unscaled(transitions.next_observations), None
-            else:
-                # One pass over next states and negatives together: fewer, larger matmuls.
-                mu_all = mu_head.unscaled(torch.cat([transitions.next_observations, negatives]))
-                mu_next, mu_negative = mu_all.split(len(negatives))
+            # One mu pass over next states, negatives and counterfactual next states
+            # together: fewer, larger matmuls.
+            parts = [transitions.next_observations]
+            if negatives is not None:
+                parts.append(negatives)
+            if counterfactual is not None:
+                following = counterfactual[0]
+                parts.append(following.reshape(-1, following.shape[-1]))
+            mu_all = mu_head.unscaled(torch.cat(parts) if len(parts) > 1 else parts[0])
+            mu_next, mu_all = mu_all[:len(phi)], mu_all[len(phi):]
+            mu_negative = None
+            if negatives is not None:
+                mu_negative, mu_all = mu_all[:len(negatives)], mu_all[len(negatives):]
             loss, metrics = representation_loss(phi, mu_next, mu_negative, self.config.log_reg,
-                                                self.config.log_floor,
-                                                product_scale=phi_head.scale * mu_head.scale)
+                                                self.config.log_floor, product_scale=scale)
+            if counterfactual is not None:
+                term, term_metrics = counterfactual_term(
+                    phi, mu_all.reshape(*following.shape[:2], -1), counterfactual[1], scale)
+                loss = loss + self.config.counterfactual_weight * term
+                metrics.update(term_metrics, **{"repr/loss": loss.detach()})
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -193,11 +265,23 @@ class RepresentationLearner:
         loss, _ = representation_loss(self.nets.phi(obs, act), self.nets.mu(next_obs),
                                       self.nets.mu(random_states), self.config.log_reg,
                                       self.config.log_floor)
-        return {"repr/heldout_loss": loss,
-                "repr/ranking_accuracy": ranking_accuracy(self.nets, *self.held_out),
-                **{f"repr/{name}action_ranking_accuracy": action_ranking_accuracy(
-                    self.nets, obs, act, next_obs, others)
-                   for name, others in zip(("", "local_"), self.ranking_actions)}}
+        out = {"repr/heldout_loss": loss}
+        everything = torch.ones(len(obs), dtype=torch.bool, device=self.device)
+        for prefix, rows in {"": everything, **self.held_out_sources}.items():
+            if not rows.any():
+                continue
+            out.update(ranking_diagnostics(
+                self.nets, obs[rows], act[rows], next_obs[rows], random_states,
+                [others if others.dim() == 2 else others[:, rows]
+                 for others in self.ranking_actions], prefix=f"repr/{prefix}"))
+            if self.held_out_counterfactuals is not None:
+                cf_actions, cf_next, valid = self.held_out_counterfactuals
+                keep = rows & valid  # the swap test needs a counterfactual pair
+                if keep.any():
+                    out[f"repr/{prefix}swap_accuracy"] = swap_accuracy(
+                        self.nets, obs[keep], act[keep], next_obs[keep], cf_actions[keep],
+                        cf_next[keep])
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {"nets": self.nets.state_dict(), "optimizer": self.optimizer.state_dict(),
@@ -222,4 +306,6 @@ def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,
     else:
         negatives = everything.observations
     reuse = config.negatives == "all" or data.auxiliary is None
-    return RepresentationLearner(config, everything, negatives, reuse, seed, torch.device(device))
+    expert_rows = len(data.expert.transitions(absorbing=True)) if data.auxiliary is not None else None
+    return RepresentationLearner(config, everything, negatives, reuse, seed,
+                                 torch.device(device), expert_rows)

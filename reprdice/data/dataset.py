@@ -11,6 +11,13 @@ stored back to back, so episode ``i`` owns rows ``obs_offsets[i] : obs_offsets[i
 terminated episode is followed by the absorbing state looping onto itself, so bootstrapping
 is never masked (the treatment of DAC/ValueDICE): a termination is information the
 imitation objective must see, while a truncation is only the end of the recording.
+
+Data from a simulator may carry three optional arrays (:data:`OPTIONAL_ARRAYS`):
+``simulator_states`` (one row per observation: the state :mod:`reprdice.envs.replay`
+restores), and ``counterfactual_actions`` / ``counterfactual_next_observations`` (one row
+per action: K other actions from the same state and the next observations the simulator
+gave under them). Rows that have none (episodes of a dataset without them, joined by
+:func:`concatenate`) are NaN.
 """
 
 from __future__ import annotations
@@ -22,6 +29,13 @@ from typing import Any
 import numpy as np
 
 FORMAT_VERSION = 1
+OPTIONAL_ARRAYS = ("simulator_states", "counterfactual_actions",
+                   "counterfactual_next_observations")
+"""Arrays a dataset may hold beyond its episodes; a file without them is a plain dataset."""
+# Which rows each optional array is aligned with, and its dtype.
+_PER_OBSERVATION = ("simulator_states",)
+_DTYPES = {"simulator_states": np.float64, "counterfactual_actions": np.float32,
+           "counterfactual_next_observations": np.float32}
 
 
 class DatasetError(ValueError):
@@ -45,9 +59,26 @@ class Transitions:
     """First state of every episode (the initial-state distribution)."""
     absorbing: bool = False
     """Whether states carry the absorbing indicator as their last coordinate."""
+    counterfactual_actions: np.ndarray | None = None
+    """(N, K, act_dim): K other actions from each row's s, or None for data without them;
+    NaN on rows that have none (the absorbing rows, rows from data without them)."""
+    counterfactual_next_observations: np.ndarray | None = None
+    """(N, K, obs_dim [+ 1]): the next state the simulator gave from s under each of them
+    (with ``absorbing``, indicator 0: a counterfactual next state is a real state)."""
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    @property
+    def has_counterfactuals(self) -> np.ndarray:
+        """Rows whose counterfactuals can serve as negatives: all of them finite, and s' not
+        terminal (there the true next state is the absorbing one, which no counterfactual
+        next state is compared with)."""
+        if self.counterfactual_actions is None or self.counterfactual_next_observations is None:
+            return np.zeros(len(self), dtype=bool)
+        finite = (np.isfinite(self.counterfactual_actions).all(axis=(1, 2))
+                  & np.isfinite(self.counterfactual_next_observations).all(axis=(1, 2)))
+        return finite & (self.terminals < 0.5)
 
     @property
     def is_absorbing_row(self) -> np.ndarray:
@@ -66,6 +97,14 @@ class EpisodeDataset:
     terminated: np.ndarray
     truncated: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    simulator_states: np.ndarray | None = None
+    """(observation rows, state_size) float64, or None: the simulator state at each
+    observation (:mod:`reprdice.envs.replay`)."""
+    counterfactual_actions: np.ndarray | None = None
+    """(action rows, K, act_dim) float32, or None: K perturbed actions at every step."""
+    counterfactual_next_observations: np.ndarray | None = None
+    """(action rows, K, obs_dim) float32, or None: the simulator's next observation from the
+    step's recorded state under each perturbed action."""
 
     def __post_init__(self) -> None:
         self.observations = np.asarray(self.observations, dtype=np.float32)
@@ -74,6 +113,9 @@ class EpisodeDataset:
         self.episode_lengths = np.asarray(self.episode_lengths, dtype=np.int64).reshape(-1)
         self.terminated = np.asarray(self.terminated, dtype=bool).reshape(-1)
         self.truncated = np.asarray(self.truncated, dtype=bool).reshape(-1)
+        for name in OPTIONAL_ARRAYS:
+            if getattr(self, name) is not None:
+                setattr(self, name, np.asarray(getattr(self, name), dtype=_DTYPES[name]))
         self.validate()
 
     # ----------------------------------------------------------------- construction
@@ -81,10 +123,13 @@ class EpisodeDataset:
     def from_episodes(cls, episodes: Sequence[dict[str, np.ndarray]],
                       metadata: dict[str, Any] | None = None) -> "EpisodeDataset":
         """Build from dicts with ``observations`` (T+1), ``actions``, ``rewards`` (T),
-        ``terminated`` and ``truncated`` (booleans for the episode's end)."""
+        ``terminated`` and ``truncated`` (booleans for the episode's end), and optionally
+        the arrays of :data:`OPTIONAL_ARRAYS`: where only some episodes have one, the
+        others' rows are NaN (their shapes past the first axis must agree)."""
         if not episodes:
             raise DatasetError("a dataset needs at least one episode")
         return cls(
+            **{name: _joined(name, episodes) for name in OPTIONAL_ARRAYS},
             observations=np.concatenate([e["observations"] for e in episodes]),
             actions=np.concatenate([e["actions"] for e in episodes]),
             rewards=np.concatenate([np.reshape(e["rewards"], -1) for e in episodes]),
@@ -119,6 +164,31 @@ class EpisodeDataset:
         for name in ("observations", "actions", "rewards"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise DatasetError(f"{name} contain NaN or inf values")
+        self._validate_optional(total)
+
+    def _validate_optional(self, total: int) -> None:
+        # NaN is allowed: it marks rows without the array (see concatenate).
+        states = self.simulator_states
+        if states is not None and (states.ndim != 2
+                                   or len(states) != len(self.observations)):
+            raise DatasetError(f"simulator_states must be (observation rows "
+                               f"{len(self.observations)}, state_size), got {states.shape}")
+        actions, following = self.counterfactual_actions, self.counterfactual_next_observations
+        if (actions is None) != (following is None):
+            raise DatasetError("counterfactual_actions and counterfactual_next_observations "
+                               "come together: one is missing")
+        if actions is None:
+            return
+        for name, array, width in (("counterfactual_actions", actions, self.act_dim),
+                                   ("counterfactual_next_observations", following,
+                                    self.obs_dim)):
+            if array.ndim != 3 or len(array) != total or array.shape[2] != width \
+                    or array.shape[1] < 1:
+                raise DatasetError(f"{name} must be (action rows {total}, K, {width}) with "
+                                   f"K >= 1, got {array.shape}")
+        if actions.shape[1] != following.shape[1]:
+            raise DatasetError(f"counterfactual_actions has K = {actions.shape[1]} but "
+                               f"counterfactual_next_observations K = {following.shape[1]}")
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -138,6 +208,12 @@ class EpisodeDataset:
         return self.actions.shape[1]
 
     @property
+    def counterfactual_count(self) -> int:
+        """K, the counterfactual actions per step (0 for a dataset without them)."""
+        actions = self.counterfactual_actions
+        return 0 if actions is None else actions.shape[1]
+
+    @property
     def act_offsets(self) -> np.ndarray:
         return np.concatenate([[0], np.cumsum(self.episode_lengths)[:-1]]).astype(np.int64)
 
@@ -150,14 +226,21 @@ class EpisodeDataset:
         return np.add.reduceat(self.rewards, self.act_offsets).astype(np.float64)
 
     def episode(self, index: int) -> dict[str, np.ndarray]:
+        """Episode ``index``'s arrays (with those of :data:`OPTIONAL_ARRAYS` it has)."""
         a0, o0, length = self.act_offsets[index], self.obs_offsets[index], self.episode_lengths[index]
-        return {
+        episode = {
             "observations": self.observations[o0:o0 + length + 1],
             "actions": self.actions[a0:a0 + length],
             "rewards": self.rewards[a0:a0 + length],
             "terminated": bool(self.terminated[index]),
             "truncated": bool(self.truncated[index]),
         }
+        for name in OPTIONAL_ARRAYS:
+            array = getattr(self, name)
+            if array is not None:
+                episode[name] = (array[o0:o0 + length + 1] if name in _PER_OBSERVATION
+                                 else array[a0:a0 + length])
+        return episode
 
     def select(self, indices: Sequence[int]) -> "EpisodeDataset":
         """A new dataset of the given episodes, in that order."""
@@ -193,11 +276,29 @@ class EpisodeDataset:
         last transition then leads to the absorbing state, followed by one absorbing ->
         absorbing transition with reward 0 and an action drawn uniformly from [-1, 1]
         (``rng``, default seed 0): no decision is taken there, so any action is as good.
+
+        Counterfactuals, where the dataset has them, come aligned with the rows; the
+        absorbing rows have none (NaN), and a counterfactual next state gets indicator 0.
         """
         obs, next_obs, actions, rewards, terminals, initial = [], [], [], [], [], []
+        cf_actions, cf_next = [], []
+        with_counterfactuals = self.counterfactual_count > 0
         rng = rng if rng is not None else np.random.default_rng(0)
         for i in range(self.num_episodes):
             ep = self.episode(i)
+            if with_counterfactuals:
+                cf_a, cf_s = ep["counterfactual_actions"], ep["counterfactual_next_observations"]
+                if absorbing:
+                    # NaN rows stay NaN whole, indicator included.
+                    cf_s = np.concatenate([cf_s, np.where(np.isnan(cf_s[..., :1]), np.nan,
+                                                          0.0).astype(np.float32)], axis=2)
+                    if ep["terminated"]:
+                        cf_a = np.concatenate([cf_a, np.full((1, *cf_a.shape[1:]), np.nan,
+                                                             np.float32)])
+                        cf_s = np.concatenate([cf_s, np.full((1, *cf_s.shape[1:]), np.nan,
+                                                             np.float32)])
+                cf_actions.append(cf_a)
+                cf_next.append(cf_s)
             states = ep["observations"]
             s, s_next = states[:-1], states[1:]
             term = np.zeros(len(s), dtype=np.float32)
@@ -232,7 +333,37 @@ class EpisodeDataset:
             terminals=np.concatenate(terminals).astype(np.float32),
             initial_observations=np.concatenate(initial).astype(np.float32),
             absorbing=absorbing,
+            counterfactual_actions=(np.concatenate(cf_actions).astype(np.float32)
+                                    if with_counterfactuals else None),
+            counterfactual_next_observations=(np.concatenate(cf_next).astype(np.float32)
+                                              if with_counterfactuals else None),
         )
+
+
+def _joined(name: str, episodes: Sequence[dict[str, Any]]) -> np.ndarray | None:
+    """Optional array ``name`` of all ``episodes`` back to back, NaN rows for the episodes
+    without it; None where none has it."""
+    present = [np.asarray(e[name]) for e in episodes if e.get(name) is not None]
+    if not present:
+        return None
+    shapes = sorted({array.shape[1:] for array in present})
+    if len(shapes) != 1:
+        if name.startswith("counterfactual"):
+            counts = sorted({shape[0] for shape in shapes if shape})
+            raise DatasetError(f"{name}: the datasets disagree on K, the counterfactuals "
+                               f"per step ({', '.join(map(str, counts))}); join data with "
+                               f"the same K")
+        raise DatasetError(f"{name}: episodes disagree on its shape past the rows: {shapes}")
+    tail = shapes[0]
+    parts = []
+    for episode in episodes:
+        array = episode.get(name)
+        if array is None:
+            rows = len(episode["observations"] if name in _PER_OBSERVATION
+                       else episode["actions"])
+            array = np.full((rows, *tail), np.nan, dtype=_DTYPES[name])
+        parts.append(np.asarray(array, dtype=_DTYPES[name]))
+    return np.concatenate(parts)
 
 
 def _with_indicator(states: np.ndarray, value: float) -> np.ndarray:
@@ -241,7 +372,9 @@ def _with_indicator(states: np.ndarray, value: float) -> np.ndarray:
 
 
 def concatenate(datasets: Sequence[EpisodeDataset]) -> EpisodeDataset:
-    """Episodes of several datasets of the same task in one dataset."""
+    """Episodes of several datasets of the same task in one dataset. Optional arrays
+    (:data:`OPTIONAL_ARRAYS`) that only some of them have are NaN on the others' rows;
+    counterfactuals must then agree on K (a :class:`DatasetError` otherwise)."""
     if not datasets:
         raise DatasetError("nothing to concatenate")
     dims = {(d.obs_dim, d.act_dim) for d in datasets}

@@ -2,7 +2,10 @@
 
 Arrays: ``observations``, ``actions``, ``rewards``, ``episode_lengths``, ``terminated``,
 ``truncated`` (see :class:`~reprdice.data.dataset.EpisodeDataset`) and ``metadata_json``, the
-UTF-8 JSON of the metadata (task, source policy, seed, episode returns, format version).
+UTF-8 JSON of the metadata (task, source policy, seed, episode returns, format version),
+and where the dataset has them the optional arrays of
+:data:`~reprdice.data.dataset.OPTIONAL_ARRAYS` (simulator states, counterfactuals). A file
+without those is a plain dataset, so files written before they existed still load.
 Keeping metadata in the same file makes a write one atomic rename: a reader never sees a
 dataset without its description, and a failed write leaves nothing behind.
 """
@@ -19,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from reprdice.data.dataset import FORMAT_VERSION, DatasetError, EpisodeDataset
+from reprdice.data.dataset import FORMAT_VERSION, OPTIONAL_ARRAYS, DatasetError, EpisodeDataset
 
 _ARRAYS = ("observations", "actions", "rewards", "episode_lengths", "terminated", "truncated")
 
@@ -78,6 +81,8 @@ def save_dataset(dataset: EpisodeDataset, path: str | os.PathLike) -> Path:
     meta["num_transitions"] = dataset.num_transitions
     meta_bytes = json.dumps(meta, sort_keys=True, indent=1).encode()
     arrays = {name: getattr(dataset, name) for name in _ARRAYS}
+    arrays.update({name: getattr(dataset, name) for name in OPTIONAL_ARRAYS
+                   if getattr(dataset, name) is not None})
     arrays["metadata_json"] = np.frombuffer(meta_bytes, dtype=np.uint8)
 
     def write(tmp: Path) -> None:
@@ -112,7 +117,9 @@ def load_dataset(path: str | os.PathLike) -> EpisodeDataset:
         if version != FORMAT_VERSION:
             raise DatasetError(f"{path}: format version {version!r} is not {FORMAT_VERSION}")
         try:
-            return EpisodeDataset(**{k: data[k] for k in _ARRAYS}, metadata=meta)
+            return EpisodeDataset(**{k: data[k] for k in _ARRAYS},
+                                  **{k: data[k] for k in OPTIONAL_ARRAYS if k in data.files},
+                                  metadata=meta)
         except DatasetError as error:
             raise DatasetError(f"{path}: {error}") from None
 

@@ -12,6 +12,10 @@ checks, reward terms, info dicts, wrapper calls).
 
 With ``threads > 1`` the physics of the batch is split over a thread pool: MuJoCo releases
 the GIL while it steps, and each environment only ever touches its own ``MjData``.
+
+The batch also reads each environment's simulator state (:data:`SIMULATOR_STATE`, for
+datasets that keep it) and replays one step from many recorded states
+(:meth:`MujocoBatch.replay`, behind :mod:`reprdice.envs.replay`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,22 @@ from reprdice.envs.mujoco_tasks import UnitActionWrapper
 # environment wrapped in anything else is not batched.
 _NEUTRAL_WRAPPERS = (OrderEnforcing, PassiveEnvChecker)
 _TASKS = (HopperEnv, Walker2dEnv, HalfCheetahEnv, AntEnv)
+
+SIMULATOR_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+"""The part of ``MjData`` a recorded simulator state holds: everything ``mj_step`` reads
+(time, qpos, qvel, actuator activations, the constraint solver's warm start, controls,
+applied forces, mocap poses, equality flags, user data, plugin state), so that restoring
+it with ``mj_setState`` and stepping gives the recorded next state bit for bit. The warm
+start matters: the solver stops at a tolerance, so it ends where it started from."""
+
+
+def read_state(model: mujoco.MjModel, data: mujoco.MjData,
+               out: np.ndarray | None = None) -> np.ndarray:
+    """``data``'s :data:`SIMULATOR_STATE` as float64 (into ``out`` where given)."""
+    if out is None:
+        out = np.empty(mujoco.mj_stateSize(model, SIMULATOR_STATE))
+    mujoco.mj_getState(model, data, out, SIMULATOR_STATE)
+    return out
 
 
 @dataclass
@@ -101,6 +121,7 @@ class MujocoBatch:
         self._executor = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None
         if isinstance(self.task, AntEnv):
             self._main_body = self.task.model.body(self.task._main_body).id
+        self.state_size = mujoco.mj_stateSize(self.models[0], SIMULATOR_STATE)
 
     def close(self) -> None:
         if self._executor is not None:
@@ -118,12 +139,23 @@ class MujocoBatch:
             observations.append(obs)
         return np.stack(observations)
 
+    def states(self, rows: Sequence[int]) -> np.ndarray:
+        """The simulator states of the environments ``rows``, (rows, state_size) float64."""
+        rows = list(rows)
+        out = np.empty((len(rows), self.state_size))
+        for i, row in enumerate(rows):
+            read_state(self.models[row], self.datas[row], out[i])
+        return out
+
+    def _controls(self, actions: np.ndarray) -> np.ndarray:
+        # UnitActionWrapper.action, for all rows at once (elementwise, so the same numbers).
+        unit = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        return self._low + (unit + 1.0) * 0.5 * (self._high - self._low)
+
     def step(self, rows: Sequence[int], actions: np.ndarray) -> BatchStep:
         """Apply ``actions`` (rows, act_dim) in [-1, 1] to the environments ``rows``."""
         rows = list(rows)
-        # UnitActionWrapper.action, for all rows at once (elementwise, so the same numbers).
-        unit = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
-        controls = self._low + (unit + 1.0) * 0.5 * (self._high - self._low)
+        controls = self._controls(actions)
         ant = isinstance(self.task, AntEnv)
         before = (np.stack([self.datas[r].xpos[self._main_body, :2] for r in rows]) if ant
                   else np.array([self.datas[r].qpos[0] for r in rows]))
@@ -142,24 +174,67 @@ class MujocoBatch:
                                                              controls)
         return BatchStep(observations, rewards, terminated, truncated)
 
-    def _simulate(self, rows: list[int], controls: np.ndarray) -> None:
-        frame_skip = self.task.frame_skip
+    def replay(self, states: np.ndarray, actions: np.ndarray,
+               state_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One step from recorded states: action ``m`` (M, act_dim, in [-1, 1]) is applied to
+        ``states[state_rows[m]]`` (default: row ``m``), states as :meth:`states` reads them.
+        Returns the next observations (M, obs_dim) float64 and whether each terminated.
 
-        def advance(chunk: range) -> None:
+        The pool's own environments do the stepping, so an episode running on them is lost.
+        """
+        states = np.asarray(states, dtype=np.float64)
+        controls = self._controls(actions)
+        count = len(controls)
+        state_rows = np.arange(count) if state_rows is None else np.asarray(state_rows)
+        qpos = np.empty((count, self.models[0].nq))
+        qvel = np.empty((count, self.models[0].nv))
+        ant = isinstance(self.task, AntEnv)
+        forces = np.empty((count, *self.datas[0].cfrc_ext.shape)) if ant else None
+
+        def advance(worker: int, chunk: range) -> None:
+            model, data = self.models[worker], self.datas[worker]
             for k in chunk:
-                model, data = self.models[rows[k]], self.datas[rows[k]]
-                data.ctrl[:] = controls[k]
-                mujoco.mj_step(model, data, nstep=frame_skip)
-                mujoco.mj_rnePostConstraint(model, data)
+                mujoco.mj_setState(model, data, states[state_rows[k]], SIMULATOR_STATE)
+                self._advance(model, data, controls[k])
+                qpos[k], qvel[k] = data.qpos, data.qvel
+                if forces is not None:
+                    forces[k] = data.cfrc_ext
 
-        if self._executor is None or len(rows) < 2:
-            advance(range(len(rows)))
+        self._in_chunks(count, advance)
+        # The step's rewards need positions before the step; they are not asked for here.
+        if ant:
+            xy = np.zeros((count, 2))
+            observations, _, terminated = self._ant(qpos, qvel, xy, xy, forces, controls)
+        else:
+            observations, _, terminated = self._planar(qpos, qvel, qpos[:, 0], qpos[:, 0],
+                                                       controls)
+        return observations, np.asarray(terminated, dtype=bool)
+
+    def _advance(self, model: mujoco.MjModel, data: mujoco.MjData, control: np.ndarray) -> None:
+        # gymnasium's do_simulation: frame_skip physics steps, then the contact forces.
+        data.ctrl[:] = control
+        mujoco.mj_step(model, data, nstep=self.task.frame_skip)
+        mujoco.mj_rnePostConstraint(model, data)
+
+    def _simulate(self, rows: list[int], controls: np.ndarray) -> None:
+        def advance(_worker: int, chunk: range) -> None:
+            for k in chunk:
+                self._advance(self.models[rows[k]], self.datas[rows[k]], controls[k])
+
+        self._in_chunks(len(rows), advance)
+
+    def _in_chunks(self, count: int, advance) -> None:
+        """``advance(worker, chunk)`` over ``range(count)`` split in contiguous chunks, one
+        per thread; chunk ``j`` is worker ``j`` (< threads <= the pool's size)."""
+        if self._executor is None or count < 2:
+            advance(0, range(count))
             return
-        bounds = np.linspace(0, len(rows), min(self.threads, len(rows)) + 1).astype(int)
+        bounds = np.linspace(0, count, min(self.threads, count) + 1).astype(int)
         chunks = [range(a, b) for a, b in zip(bounds, bounds[1:])]
         # This thread advances the first chunk itself rather than wait idle for the pool.
-        others = [self._executor.submit(advance, chunk) for chunk in chunks[1:]]
-        advance(chunks[0])
+        others = [self._executor.submit(advance, j, chunk)
+                  for j, chunk in enumerate(chunks) if j > 0]
+        advance(0, chunks[0])
         for future in others:
             future.result()
 

@@ -9,6 +9,10 @@ step in this process. The MuJoCo locomotion tasks step as one batch
 observations, rewards and terminations computed for the batch at once); other tasks, and
 runs that keep the step infos, go through each environment's own ``step``. Both give the
 same episodes.
+
+``record_states=True`` also keeps each episode's simulator state at every observation row
+(:mod:`reprdice.envs.replay`), read from whichever of the two steps the episode; reading it
+changes nothing, so the episodes are the same with and without it.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import torch
 
 from reprdice import envs
 from reprdice.envs.mujoco_batch import BatchStep, MujocoBatch, can_batch
+from reprdice.envs.replay import get_state
 from reprdice.policies import Policy
 
 
@@ -34,6 +39,8 @@ class EpisodeRecord:
     terminated: bool
     truncated: bool
     infos: list[dict[str, Any]] | None = None
+    simulator_states: np.ndarray | None = None
+    """(T+1, state_size) float64, the simulator state at every observation, when recorded."""
 
     @property
     def episode_return(self) -> float:
@@ -44,9 +51,12 @@ class EpisodeRecord:
         return len(self.actions)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"observations": self.observations, "actions": self.actions,
-                "rewards": self.rewards, "terminated": self.terminated,
-                "truncated": self.truncated}
+        episode = {"observations": self.observations, "actions": self.actions,
+                   "rewards": self.rewards, "terminated": self.terminated,
+                   "truncated": self.truncated}
+        if self.simulator_states is not None:
+            episode["simulator_states"] = self.simulator_states
+        return episode
 
 
 class _EachEnvironment:
@@ -77,6 +87,9 @@ class _EachEnvironment:
         return BatchStep(np.stack(observations), np.asarray(rewards), np.asarray(terminated),
                          np.asarray(truncated))
 
+    def states(self, rows: Sequence[int]) -> np.ndarray:
+        return np.stack([get_state(self.pool[row]) for row in rows])
+
     def close(self) -> None:
         pass
 
@@ -98,14 +111,16 @@ def run_episodes(policy: Policy, task: str, episodes: int, seed: int,
                  env_options: dict[str, Any] | None = None,
                  on_episode: Callable[[EpisodeRecord], None] | None = None,
                  keep_infos: bool = False, batched: bool = True,
-                 threads: int | None = None) -> list[EpisodeRecord]:
+                 threads: int | None = None,
+                 record_states: bool = False) -> list[EpisodeRecord]:
     """Run ``episodes`` full episodes, ``num_envs`` at a time; returns them in order.
 
     ``batched=False`` steps every environment through gymnasium's own ``step`` even where
     the task can step as a batch (the reference the batch is tested against). ``threads``
     is how many threads advance the batch's physics (default ``torch.get_num_threads()``,
     the process's compute budget); the policy runs on one torch thread meanwhile, so the
-    episodes do not depend on the thread count.
+    episodes do not depend on the thread count. ``record_states``: keep every episode's
+    simulator states (:attr:`EpisodeRecord.simulator_states`).
     """
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
@@ -122,7 +137,7 @@ def run_episodes(policy: Policy, task: str, episodes: int, seed: int,
             for wave_start in range(0, episodes, len(pool)):
                 wave = list(range(wave_start, min(wave_start + len(pool), episodes)))
                 records += _run_wave(policy, stepper, [seed + i for i in wave], deterministic,
-                                     generator, on_episode, keep_infos)
+                                     generator, on_episode, keep_infos, record_states)
     finally:
         stepper.close()
         for env in pool:
@@ -132,7 +147,7 @@ def run_episodes(policy: Policy, task: str, episodes: int, seed: int,
 
 def _run_wave(policy: Policy, stepper: MujocoBatch | _EachEnvironment, seeds: list[int],
               deterministic: bool, generator: torch.Generator, on_episode,
-              keep_infos: bool) -> list[EpisodeRecord]:
+              keep_infos: bool, record_states: bool = False) -> list[EpisodeRecord]:
     """One episode in each of the first ``len(seeds)`` environments, all stepped together;
     the policy sees the unfinished ones, in order."""
     count = len(seeds)
@@ -140,6 +155,8 @@ def _run_wave(policy: Policy, stepper: MujocoBatch | _EachEnvironment, seeds: li
     observations: list[list[np.ndarray]] = [[first[i]] for i in range(count)]
     actions: list[list[np.ndarray]] = [[] for _ in range(count)]
     rewards: list[list[np.ndarray]] = [[] for _ in range(count)]
+    states: list[list[np.ndarray]] = ([[state] for state in stepper.states(range(count))]
+                                      if record_states else [[] for _ in range(count)])
     finished: list[tuple[bool, bool] | None] = [None] * count
     active = list(range(count))
     while active:
@@ -148,8 +165,11 @@ def _run_wave(policy: Policy, stepper: MujocoBatch | _EachEnvironment, seeds: li
         step = stepper.step(active, chosen)
         next_observations = step.observations.astype(np.float32)
         step_rewards = step.rewards.astype(np.float32)
+        step_states = stepper.states(active) if record_states else None
         for row, i in enumerate(active):
             observations[i].append(next_observations[row])
+            if step_states is not None:
+                states[i].append(step_states[row])
             actions[i].append(chosen[row])
             rewards[i].append(step_rewards[row])
             if step.terminated[row] or step.truncated[row]:
@@ -160,7 +180,8 @@ def _run_wave(policy: Policy, stepper: MujocoBatch | _EachEnvironment, seeds: li
         terminated, truncated = finished[i]  # type: ignore[misc]
         infos = stepper.infos[i] if keep_infos else None  # type: ignore[union-attr]
         record = EpisodeRecord(np.stack(observations[i]), np.stack(actions[i]).astype(np.float32),
-                               np.asarray(rewards[i], np.float32), terminated, truncated, infos)
+                               np.asarray(rewards[i], np.float32), terminated, truncated, infos,
+                               np.stack(states[i]) if record_states else None)
         if on_episode is not None:
             on_episode(record)
         records.append(record)

@@ -22,18 +22,30 @@ from reprdice.training.pretraining import pretrain, pretraining_output
 from reprdice.training.sinks import MetricSink
 
 
+def default_collect_path(options: CollectOptions) -> Path:
+    """Where ``collect_dataset`` writes without ``out``: the dataset's place under the runs
+    directory's datasets/, named after what it holds."""
+    from reprdice.experts.collect import default_dataset_path
+
+    return default_dataset_path(
+        options.task, options.quality, options.episode_count, options.seed, options.dynamics,
+        options.actions, options.counterfactuals, options.counterfactual_noise,
+        options.simulator_states)
+
+
 def collect_dataset(options: CollectOptions, out: str | Path | None = None,
                     progress: bool = False) -> tuple[EpisodeDataset, Path]:
     """Record the dataset ``options`` describe into ``out`` (default: its place under the
     runs directory's datasets/); returns it and where it was written."""
-    from reprdice.experts.collect import collect, default_dataset_path
+    from reprdice.experts.collect import collect
 
     episodes = options.episode_count
-    path = Path(out) if out is not None else default_dataset_path(
-        options.task, options.quality, episodes, options.seed, options.dynamics,
-        options.actions)
+    path = Path(out) if out is not None else default_collect_path(options)
     dataset = collect(options.task, options.quality, episodes, options.seed, progress=progress,
-                      env_options=options.env_options, actions=options.actions)
+                      env_options=options.env_options, actions=options.actions,
+                      counterfactuals=options.counterfactuals,
+                      counterfactual_noise=options.counterfactual_noise,
+                      simulator_states=options.simulator_states)
     return dataset, save_dataset(dataset, path)
 
 

@@ -92,6 +92,18 @@ class CollectOptions(TaskOptions):
     actions: Literal["mean", "sampled"] | None = None
     """MuJoCo expert and medium policies: record the actor's mean action or a sample of its
     Gaussian (default: mean for expert, sampled for medium)"""
+    simulator_states: bool = False
+    """also record the simulator's full state at every observation (MuJoCo's integration
+    state; on Go2 with the environment's own), from which a step replays exactly"""
+    counterfactuals: int = option(0, ge=0, le=64)
+    """K: for every step also record K perturbed actions clip(a + sigma 2 eps, -1, 1), eps ~
+    N(0, I), sigma drawn from counterfactual_noise, and the next observation the simulator
+    gives from the step's state under each (implies simulator_states; the episodes are
+    unchanged)"""
+    counterfactual_noise: tuple[float, float] = option((0.2, 0.5), item_ge=0)
+    """(low, high), 0 <= low <= high <= 1: the range each perturbation's standard deviation
+    is drawn from, as a share of the action range's width 2 (on the command line, the flag
+    twice: low, then high)"""
 
     def check(self) -> None:
         super().check()
@@ -101,6 +113,19 @@ class CollectOptions(TaskOptions):
                 uses_mean_actions(self.task, self.quality, self.actions)
             except ValueError as error:
                 raise OptionError("actions", str(error).removeprefix("--actions ")) from None
+        from reprdice.experts.collect import COUNTERFACTUAL_NOISE, check_counterfactual_noise
+        try:
+            check_counterfactual_noise(self.counterfactual_noise)
+        except ValueError as error:
+            raise OptionError("counterfactual_noise", str(error)) from None
+        if tuple(self.counterfactual_noise) != COUNTERFACTUAL_NOISE and not self.counterfactuals:
+            raise OptionError("counterfactual_noise", "applies with counterfactuals > 0")
+        if self.counterfactuals or self.simulator_states:
+            from reprdice.envs.replay import STATE_FAMILIES, supports_states
+            if not supports_states(self.task):
+                name = "counterfactuals" if self.counterfactuals else "simulator_states"
+                raise OptionError(name, f"not supported on {self.task}: simulator states "
+                                        f"apply to the {', '.join(STATE_FAMILIES)} tasks")
 
     @property
     def episode_count(self) -> int:

@@ -16,8 +16,9 @@ from algo_support import linear_system_episodes, tiny_data
 from reprdice.algos.base import ImitationData
 from reprdice.algos.representation import RepresentationConfig, make_learner, representation_loss
 from reprdice.algos.representation_artifact import META_FILE, WEIGHTS_FILE, Representation
-from reprdice.evaluation.ranking import (LOCAL_ACTION_NOISE, RANDOM_ACTIONS,
-                                         action_ranking_accuracy, ranking_actions)
+from reprdice.evaluation.ranking import (ACTION_NOISE_LEVELS, ACTION_RANKINGS, RANDOM_ACTIONS,
+                                         action_ranking_accuracy, ranking_actions,
+                                         ranking_diagnostics, swap_accuracy)
 from reprdice.nets import DynamicsRepresentation, PositiveFeatures
 from reprdice.training.pretraining import CHECKPOINT_FILE, interrupted_step, pretrain
 from reprdice.training.sinks import JsonlSink, MemorySink
@@ -104,13 +105,17 @@ def test_action_ranking_accuracy_is_one_half_when_phi_ignores_the_action():
     nets = DynamicsRepresentation(3, 2, 8, (16,))
     assert action_ranking_accuracy(nets, observations, actions, next_observations,
                                    actions[None]).item() == 0.5
-    uniform, local = ranking_actions(actions.numpy(), np.random.default_rng(0))
-    assert uniform.shape == (RANDOM_ACTIONS, 2) and local.shape == (RANDOM_ACTIONS, 50, 2)
+    uniform, *local = ranking_actions(actions.numpy(), np.random.default_rng(0))
+    assert uniform.shape == (RANDOM_ACTIONS, 2) and len(local) == len(ACTION_NOISE_LEVELS)
     low, high = actions.numpy().min(0), actions.numpy().max(0)
-    assert np.all((local >= low) & (local <= high)) and np.all((uniform >= low) & (uniform <= high))
-    # The local draws sit near their rows: noise std LOCAL_ACTION_NOISE of the box's width.
-    spread = (local - actions.numpy()).std((0, 1)) / (high - low)
-    assert np.all(np.abs(spread - LOCAL_ACTION_NOISE) < 0.3 * LOCAL_ACTION_NOISE)
+    assert np.all((uniform >= low) & (uniform <= high))
+    for level, draws in zip(ACTION_NOISE_LEVELS[:2], local):
+        assert draws.shape == (RANDOM_ACTIONS, 50, 2)
+        assert np.all((draws >= low) & (draws <= high))
+        # The local draws sit near their rows: noise std ``level`` of the box's width
+        # (clipping to the box shrinks the larger levels' spread, so only the small ones).
+        spread = (draws - actions.numpy()).std((0, 1)) / (high - low)
+        assert np.all(np.abs(spread - level) < 0.3 * level)
 
 
 def test_zero_steps_writes_the_untrained_representation_with_its_diagnostics(tmp_path):
@@ -151,7 +156,7 @@ def test_expert_negatives_use_a_separate_batch_once_auxiliary_data_is_there():
     with pytest.warns(UserWarning, match="negatives='all'"):
         with_aux = make_learner(tiny_data(), config, 0, "cpu")
     assert not with_aux.reuse_next_states
-    _, negatives = with_aux.next_batch()
+    _, negatives, _ = with_aux.next_batch()
     assert negatives.shape == (16, 12)  # 11 features plus the absorbing indicator
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # all-state negatives are the safe choice: no warning
@@ -277,3 +282,108 @@ def test_a_checkpoint_of_another_pretraining_is_refused(tmp_path):
     assert interrupted_step(tmp_path) == 20  # the refused call left the checkpoint alone
     with pytest.raises(ValueError, match="multiple of log_every"):
         pretrain(data, config, out=tmp_path / "other", log_every=10, checkpoint_every=15)
+
+
+class _LinearModel:
+    """Exact features of s' = A s + B a: phi(s, a)^T mu(s') = -||s' - (A s + B a)||^2, with
+    phi(s, a) = [2x, -||x||^2, 1] (x = A s + B a) and mu(s') = [s', 1, -||s'||^2]. With
+    ``state_only`` phi forgets the action (x = A s): a model of the states alone."""
+
+    def __init__(self, a_matrix: torch.Tensor, b_matrix: torch.Tensor, state_only: bool = False):
+        self.a_matrix, self.b_matrix, self.state_only = a_matrix, b_matrix, state_only
+
+    def phi(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        x = observations @ self.a_matrix.T
+        if not self.state_only:
+            x = x + actions @ self.b_matrix.T
+        ones = torch.ones(len(x), 1)
+        return torch.cat([2 * x, -x.pow(2).sum(-1, keepdim=True), ones], -1)
+
+    def mu(self, observations: torch.Tensor) -> torch.Tensor:
+        ones = torch.ones(len(observations), 1)
+        return torch.cat([observations, ones, -observations.pow(2).sum(-1, keepdim=True)], -1)
+
+
+def _linear_case(rows: int = 200, counterfactuals: int = 3):
+    generator = torch.Generator().manual_seed(0)
+    a_matrix = torch.randn(4, 4, generator=generator, dtype=torch.float64) * 0.5
+    b_matrix = torch.randn(4, 2, generator=generator, dtype=torch.float64)
+    s = torch.randn(rows, 4, generator=generator, dtype=torch.float64)
+    a = torch.rand(rows, 2, generator=generator, dtype=torch.float64) * 2 - 1
+    s_next = s @ a_matrix.T + a @ b_matrix.T
+    a_other = (a[:, None] + 0.4 * torch.randn(rows, counterfactuals, 2, generator=generator,
+                                              dtype=torch.float64)).clamp(-1, 1)
+    s_other = s[:, None] @ a_matrix.T + a_other @ b_matrix.T
+    random_states = torch.randn(64, 4, generator=generator, dtype=torch.float64)
+    others = [torch.as_tensor(x, dtype=torch.float64)
+              for x in ranking_actions(a.numpy(), np.random.default_rng(0))]
+    return a_matrix, b_matrix, (s, a, s_next, random_states, others), (a_other, s_other)
+
+
+def test_diagnostics_of_the_true_dynamics_are_one_and_of_a_state_only_model_one_half():
+    a_matrix, b_matrix, held_out, (a_other, s_other) = _linear_case()
+    s, a, s_next, random_states, others = held_out
+    true = ranking_diagnostics(_LinearModel(a_matrix, b_matrix), *held_out, prefix="")
+    assert set(true) == {"ranking_accuracy", *ACTION_RANKINGS}
+    assert all(value.item() == 1.0 for value in true.values()), true
+    assert swap_accuracy(_LinearModel(a_matrix, b_matrix), s, a, s_next, a_other,
+                         s_other).item() == 1.0
+    state_only = _LinearModel(a_matrix, b_matrix, state_only=True)
+    blind = ranking_diagnostics(state_only, *held_out, prefix="")
+    assert all(blind[name].item() == 0.5 for name in ACTION_RANKINGS), blind
+    assert swap_accuracy(state_only, s, a, s_next, a_other, s_other).item() == 0.5
+    # A state-only model still tells true next states from random ones, mostly.
+    assert blind["ranking_accuracy"].item() > 0.6
+
+
+def test_counterfactual_term_matches_hand_computation():
+    from reprdice.algos.representation import counterfactual_term
+
+    phi = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    mu = torch.tensor([[[1.0, 0.0], [2.0, 0.0]], [[0.0, 3.0], [5.0, 0.0]]])
+    # Scores per row: [1, 2] and [3, 0]; mean squares 2.5 and 4.5.
+    term, metrics = counterfactual_term(phi, mu, torch.tensor([True, True]))
+    assert term.item() == pytest.approx(3.5)
+    assert metrics["repr/counterfactual_mean"].item() == pytest.approx(1.5)
+    term, _ = counterfactual_term(phi, mu, torch.tensor([True, False]))
+    assert term.item() == pytest.approx(2.5)  # the invalid row is left out of the mean
+    term, _ = counterfactual_term(phi, mu, torch.tensor([True, False]), product_scale=2.0)
+    assert term.item() == pytest.approx(10.0)
+    term, _ = counterfactual_term(phi, mu, torch.tensor([False, False]))
+    assert term.item() == 0.0
+
+
+def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_path):
+    from reprdice.experts.collect import collect
+
+    expert = collect("hopper", "expert", 1, seed=0)
+    auxiliary = collect("hopper", "medium", 4, seed=1, counterfactuals=2)
+    data = ImitationData("hopper", expert.take_episodes(1), auxiliary)
+    config = RepresentationConfig(feature_dim=16, hidden=(32,), batch_size=64, steps=40,
+                                  negatives="all", counterfactual_weight=0.1,
+                                  holdout_fraction=0.2)
+    learner = make_learner(data, config, seed=0, device="cpu")
+    batch = learner.next_batch()
+    following, valid = batch[2]
+    assert following.shape == (64, 2, expert.obs_dim + 1)
+    # The expert rows (no counterfactuals) and terminal rows are left out, the rest used.
+    assert 0 < valid.sum() < 64 or valid.all()
+    metrics = learner.update(batch)
+    assert metrics["repr/counterfactual_term"].item() > 0
+    total = metrics["repr/contrastive"] + config.log_reg * metrics["repr/log_term"] \
+        + 0.1 * metrics["repr/counterfactual_term"]
+    assert metrics["repr/loss"].item() == pytest.approx(total.item(), rel=1e-5)
+    representation = pretrain(data, config, seed=0, out=tmp_path / "repr", log_every=20,
+                              eval_every=40)
+    diagnostics = representation.diagnostics
+    for prefix in ("", "expert_", "auxiliary_"):
+        for name in ("ranking_accuracy", *ACTION_RANKINGS):
+            assert 0.0 <= diagnostics[f"repr/{prefix}{name}"] <= 1.0
+    # The swap test needs counterfactuals: only the auxiliary rows have them.
+    assert 0.0 <= diagnostics["repr/auxiliary_swap_accuracy"] <= 1.0
+    assert "repr/expert_swap_accuracy" not in diagnostics
+    loaded = Representation.load(tmp_path / "repr")
+    assert loaded.diagnostics == pytest.approx(diagnostics)
+    # Without counterfactuals in the data, asking for them is a clear error.
+    with pytest.raises(ValueError, match="counterfactual_weight > 0 needs data"):
+        make_learner(ImitationData("hopper", expert), config, seed=0, device="cpu")
