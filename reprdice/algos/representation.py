@@ -37,11 +37,11 @@ up on true next states (first term) and down on negatives (second).
 - The held-out diagnostics (:mod:`reprdice.evaluation.ranking`) are computed on a seeded
   fraction of D that is never trained on, over all of it and, with auxiliary data, over
   its expert and auxiliary rows apart.
-- Counterfactual negatives (``counterfactual_weight`` beta > 0, not in the paper): data
-  collected from a simulator can carry, per row, the next states s~'_k that perturbed
-  actions a~_k would have led to from the same s; the loss then adds
-  beta mean_i mean_k (phi_i^T mu(s~'_ik))^2 (:func:`counterfactual_term`), the same
-  quadratic form as the negatives' term, at exactly the states that tell a from a~.
+- Counterfactual negatives (``counterfactual_weight`` beta > 0, not in the paper): the
+  next states s~'_k that perturbed actions a~_k lead to from the row's own s, from the
+  data (a simulator's) or from a one-step model fitted alongside; the loss adds
+  beta mean_i mean_k (phi_i^T mu(s~'_ik))^2 (:mod:`reprdice.algos.counterfactuals`), the
+  same quadratic form as the negatives' term, at exactly the states that tell a from a~.
 """
 
 from __future__ import annotations
@@ -54,12 +54,15 @@ import numpy as np
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.config import Config, option
+from reprdice.algos.counterfactuals import (OneStepModel, counterfactual_table,
+                                            counterfactual_term, real_transition_rows)
+from reprdice.config import Config, OptionError, option
 from reprdice.data import Normalizer, Transitions, TransitionSampler
 from reprdice.evaluation.ranking import ranking_actions, ranking_diagnostics, swap_accuracy
 from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast
 
 NEGATIVE_SOURCES = ("expert", "all")
+COUNTERFACTUAL_SOURCES = ("data", "model")
 EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
     "negatives='expert' with auxiliary data: phi^T mu has no bound at auxiliary next states "
     "off the expert states' support; negatives='all' keeps it finite")
@@ -95,9 +98,23 @@ class RepresentationConfig(Config):
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
     counterfactual_weight: float = option(0.0, ge=0.0)
     """beta: weight of the counterfactual negatives, beta mean_k (phi(s,a)^T mu(s~'_k))^2
-    per row over the next states s~'_k the simulator gave under perturbed actions (data
-    collected with ``counterfactuals``); 0 leaves them out (the paper's loss). Not in the
-    paper: this product's extension for data from a simulator."""
+    per row over next states s~'_k that perturbed actions lead to from the row's state; 0
+    leaves them out (the paper's loss). Not in the paper: this product's extension."""
+    counterfactual_source: str = option("data", choices=COUNTERFACTUAL_SOURCES)
+    """Where s~'_k come from: the data's (a simulator's, recorded by collect
+    --counterfactuals K), or a one-step model g(s, a) fitted on the same transitions
+    alongside phi and mu, s~' = g(s, a~) (no simulator needed)."""
+    counterfactual_count: int = option(4, ge=1, le=64)
+    """K, counterfactual actions per row with the model source."""
+    counterfactual_noise: tuple[float, float] = option((0.2, 0.5), item_ge=0.0)
+    """The model source's perturbations a~ = clip(a + sigma 2 eps, -1, 1): sigma uniform in
+    (low, high), as a share of the action box's width."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        low, high = self.counterfactual_noise
+        if low > high:
+            raise OptionError("counterfactual_noise", f"low {low} is above high {high}")
 
 
 def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,
@@ -131,26 +148,6 @@ def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,
                   "repr/negative_mean": negative_mean.mean().detach()}
 
 
-def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
-                        valid: torch.Tensor, product_scale: float = 1.0
-                        ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """mean over the ``valid`` rows i of mean_k (phi_i^T mu(s~'_ik))^2, the loss's own
-    quadratic form at each row's counterfactual next states; returns (term, metrics).
-
-    ``phi``: (B, k); ``mu_counterfactual``: (B, K, k); ``valid``: (B,) bool, the rows that
-    have counterfactuals (not absorbing, not terminal). With this term at weight beta the
-    minimiser of the loss becomes P(s'|s,a) / (p_n(s') + beta q_i(s')), q_i the row's
-    counterfactual distribution: phi^T mu is pushed down exactly where other actions from
-    the same state lead, which is what tells actions apart. Zero when no row is valid.
-    """
-    scores = torch.einsum("bk,bjk->bj", phi, mu_counterfactual).float() * product_scale
-    weights = valid.to(scores.dtype)
-    count = weights.sum().clamp_min(1.0)
-    term = (scores.pow(2).mean(1) * weights).sum() / count
-    return term, {"repr/counterfactual_term": term.detach(),
-                  "repr/counterfactual_mean": ((scores.mean(1) * weights).sum() / count).detach()}
-
-
 class RepresentationLearner:
     """Holds phi, mu, their optimiser and samplers; one ``update`` is one gradient step."""
 
@@ -172,10 +169,12 @@ class RepresentationLearner:
         self.reuse_next_states = reuse_next_states and config.in_batch_negatives
         self.negative_states = torch.as_tensor(self.normalizer(negative_states), device=self.device)
         self.negative_generator = torch_generator(seed, 2, self.device)
-        self.counterfactuals = self._counterfactual_table(transitions, train_rows)
-        if config.counterfactual_weight > 0 and self.counterfactuals is None:
-            raise ValueError("counterfactual_weight > 0 needs data collected with "
-                             "counterfactuals (reprdice collect --counterfactuals K)")
+        self.counterfactuals = counterfactual_table(transitions, train_rows, self.normalizer, self.device)
+        from_data = config.counterfactual_weight > 0 and config.counterfactual_source == "data"
+        if from_data and self.counterfactuals is None:
+            raise ValueError("counterfactual_weight > 0 with counterfactual_source='data' needs "
+                             "data collected with counterfactuals (reprdice collect "
+                             "--counterfactuals K); counterfactual_source='model' needs none")
         self.held_out = None
         if len(held_out):
             norm = self.normalizer
@@ -186,7 +185,7 @@ class RepresentationLearner:
             # Drawn after everything else from rng, so the split and the states stay as before.
             self.ranking_actions = [torch.as_tensor(a, device=self.device)
                                     for a in ranking_actions(transitions.actions[held_out], rng)]
-            self.held_out_counterfactuals = self._counterfactual_table(transitions, held_out)
+            self.held_out_counterfactuals = counterfactual_table(transitions, held_out, self.normalizer, self.device)
             # Which held-out rows are expert data, when there is auxiliary data besides.
             self.held_out_sources = {}
             if expert_rows is not None and 0 < expert_rows < len(transitions):
@@ -196,19 +195,14 @@ class RepresentationLearner:
         with seeded(seed):
             self.nets = DynamicsRepresentation(obs_dim, act_dim, config.feature_dim,
                                                config.hidden).to(self.device)
-        self.optimizer = adam(self.nets.parameters(), lr=config.lr)
-
-    def _counterfactual_table(self, transitions: Transitions, rows: np.ndarray
-                              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
-        """(actions (R, K, act_dim), normalised next states (R, K, obs_dim), valid (R,)) of
-        ``rows``, NaN replaced by 0 where a row has none; None for data without them."""
-        if transitions.counterfactual_next_observations is None:
-            return None
-        valid = transitions.has_counterfactuals[rows]
-        actions = np.nan_to_num(transitions.counterfactual_actions[rows])
-        following = np.nan_to_num(self.normalizer(transitions.counterfactual_next_observations[rows]))
-        return tuple(torch.as_tensor(np.ascontiguousarray(a), device=self.device)
-                     for a in (actions, following.astype(np.float32), valid))
+            # The one-step model of the "model" counterfactual source, trained alongside.
+            self.model = (OneStepModel(obs_dim, act_dim, config.hidden).to(self.device)
+                          if config.counterfactual_weight > 0
+                          and config.counterfactual_source == "model" else None)
+        parameters = [*self.nets.parameters(),
+                      *(self.model.parameters() if self.model is not None else ())]
+        self.optimizer = adam(parameters, lr=config.lr)
+        self.counterfactual_generator = torch_generator(seed, 3, self.device)
 
     def next_batch(self) -> tuple[Any, torch.Tensor | None, tuple[torch.Tensor, torch.Tensor] | None]:
         """The batch, its negatives (None: the other rows' next states) and, with
@@ -216,7 +210,12 @@ class RepresentationLearner:
         index = self.sampler.sample_index()
         batch = self.sampler.take(index)
         counterfactual = None
-        if self.config.counterfactual_weight > 0:
+        if self.model is not None:
+            following = self.model.counterfactuals(
+                batch.observations, batch.actions, self.config.counterfactual_count,
+                self.config.counterfactual_noise, self.counterfactual_generator)
+            counterfactual = following, real_transition_rows(batch.observations, batch.terminals)
+        elif self.config.counterfactual_weight > 0:
             _, following, valid = self.counterfactuals
             counterfactual = following.index_select(0, index), valid.index_select(0, index)
         if self.reuse_next_states:
@@ -251,6 +250,12 @@ class RepresentationLearner:
                     phi, mu_all.reshape(*following.shape[:2], -1), counterfactual[1], scale)
                 loss = loss + self.config.counterfactual_weight * term
                 metrics.update(term_metrics, **{"repr/loss": loss.detach()})
+        if self.model is not None:
+            # The model's own least squares; its counterfactuals above carry no gradient.
+            model_loss = self.model.loss(transitions.observations, transitions.actions,
+                                         transitions.next_observations, counterfactual[1])
+            loss = loss + model_loss
+            metrics["repr/model_mse"] = model_loss.detach()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -286,13 +291,18 @@ class RepresentationLearner:
     def state_dict(self) -> dict[str, Any]:
         return {"nets": self.nets.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "sampler": self.sampler.state_dict(),
-                "negative_generator": self.negative_generator.get_state()}
+                "negative_generator": self.negative_generator.get_state(),
+                "model": self.model.state_dict() if self.model is not None else None,
+                "counterfactual_generator": self.counterfactual_generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.nets.load_state_dict(state["nets"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.sampler.load_state_dict(state["sampler"])
         self.negative_generator.set_state(state["negative_generator"])
+        if self.model is not None:
+            self.model.load_state_dict(state["model"])
+            self.counterfactual_generator.set_state(state["counterfactual_generator"])
 
 
 def make_learner(data: ImitationData, config: RepresentationConfig, seed: int,

@@ -337,7 +337,7 @@ def test_diagnostics_of_the_true_dynamics_are_one_and_of_a_state_only_model_one_
 
 
 def test_counterfactual_term_matches_hand_computation():
-    from reprdice.algos.representation import counterfactual_term
+    from reprdice.algos.counterfactuals import counterfactual_term
 
     phi = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     mu = torch.tensor([[[1.0, 0.0], [2.0, 0.0]], [[0.0, 3.0], [5.0, 0.0]]])
@@ -385,5 +385,57 @@ def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_pat
     loaded = Representation.load(tmp_path / "repr")
     assert loaded.diagnostics == pytest.approx(diagnostics)
     # Without counterfactuals in the data, asking for them is a clear error.
-    with pytest.raises(ValueError, match="counterfactual_weight > 0 needs data"):
+    with pytest.raises(ValueError, match="counterfactual_source=.data. needs data collected"):
         make_learner(ImitationData("hopper", expert), config, seed=0, device="cpu")
+
+
+def test_one_step_model_loss_and_perturbations_on_hand_built_input():
+    from reprdice.algos.counterfactuals import OneStepModel, perturb, real_transition_rows
+
+    model = OneStepModel(3, 1, (4,))
+    with torch.no_grad():
+        model.net[-1].weight.zero_()
+        model.net[-1].bias.zero_()  # g(s, a) = s: the state stays where it is
+    s = torch.tensor([[1.0, 2.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    s_next = torch.tensor([[2.0, 2.0, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 1.0]])
+    a = torch.zeros(3, 1)
+    terminals = torch.tensor([0.0, 0.0, 1.0])
+    valid = real_transition_rows(s, terminals)
+    assert valid.tolist() == [True, True, False]  # the absorbing row is out
+    # Squared errors over the 2 real coordinates: row 0 (1 + 0) / 2, row 1 (0 + 9) / 2.
+    assert model.loss(s, a, s_next, valid).item() == pytest.approx((0.5 + 4.5) / 2)
+    predicted = model(s, a)
+    assert torch.equal(predicted[:, -1], torch.zeros(3))  # counterfactual states are real
+    generator = torch.Generator().manual_seed(0)
+    others = perturb(torch.zeros(2000, 2), 3, (0.2, 0.2), generator)
+    assert others.shape == (2000, 3, 2) and others.abs().max() <= 1.0
+    assert others.std().item() == pytest.approx(0.4, rel=0.05)  # sigma 0.2 of the width 2
+    assert torch.equal(perturb(a, 2, (0.0, 0.0), generator), a[:, None].expand(-1, 2, -1))
+
+
+def test_model_counterfactuals_train_with_phi_mu_and_resume_exactly(tmp_path):
+    dataset = linear_system_episodes(4, 100, seed=0, obs_dim=2, act_dim=1, noise=0.05,
+                                     terminate_first=True, expert=False)
+    data = ImitationData("linear", dataset)
+    config = RepresentationConfig(feature_dim=16, hidden=(32,), lr=2e-3, batch_size=64,
+                                  steps=300, counterfactual_weight=0.1,
+                                  counterfactual_source="model", counterfactual_count=3)
+    sink = MemorySink()
+    whole = pretrain(data, config, seed=0, sink=sink, log_every=100, eval_every=300)
+    mse = [r["repr/model_mse"] for r in sink.records if "repr/model_mse" in r]
+    assert len(mse) == 3 and mse[-1] < 0.5 * mse[0]  # the one-step model learns
+    assert all(r["repr/counterfactual_term"] > 0 for r in sink.records
+               if "repr/counterfactual_term" in r)
+    # Interrupted at update 200 and resumed: the same phi, mu, bit for bit.
+    out = tmp_path / "resumed"
+    with pytest.raises(KeyboardInterrupt):
+        def stop(step):
+            if step == 200:
+                raise KeyboardInterrupt
+        pretrain(data, config, seed=0, out=out, log_every=100, checkpoint_every=100,
+                 on_step=stop)
+    resumed = pretrain(data, config, seed=0, out=out, log_every=100, checkpoint_every=100)
+    for a, b in zip(whole.nets.parameters(), resumed.nets.parameters()):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="counterfactual_noise: low 0.5 is above high 0.2"):
+        RepresentationConfig(counterfactual_noise=(0.5, 0.2))

@@ -1,0 +1,118 @@
+"""Counterfactual negatives for the representation's pre-training (not in the paper): the
+next states that other actions would have led to from a row's own state, and the loss term
+that pushes phi(s, a)^T mu down at them.
+
+For a row (s, a, s') and counterfactual next states s~'_k (from s under perturbed actions
+a~_k), the term added to the pre-training loss at weight beta is::
+
+    C = mean_{valid rows i} mean_k (phi(s_i, a_i)^T mu(s~'_ik))^2
+
+the loss's own quadratic form (its negatives' term) at exactly the states that tell a from
+a~. Sign convention: minimised with the loss, so phi^T mu is pushed down there. The
+minimiser of the loss becomes P(s'|s,a) / (p_n(s') + beta q(s'|s)), with q the distribution
+of the counterfactual next states: still a density ratio, shrunk where other actions from
+the same s lead.
+
+Two sources of s~':
+
+- ``"data"``: the simulator's, recorded by ``reprdice collect --counterfactuals K``
+  (:mod:`reprdice.experts.collect`), for data from a simulator;
+- ``"model"``: a one-step model g(s, a) of the next state (:class:`OneStepModel`), fitted
+  by least squares on the same transitions while phi, mu train, gives s~' = g(s, a~) under
+  fresh perturbed actions each update; no simulator needed. The model's errors are
+  negatives too, so phi^T mu may learn to tell the model's states from real ones; the
+  diagnostics' swap test with the simulator's own counterfactuals says whether it did.
+
+Rows without counterfactuals (absorbing rows, terminal transitions, data without them) are
+left out of C.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from reprdice.data import Normalizer, Transitions
+from reprdice.nets import mlp
+
+
+def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
+                        valid: torch.Tensor, product_scale: float = 1.0
+                        ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """C of the module docstring; returns (C, metrics).
+
+    ``phi``: (B, k); ``mu_counterfactual``: (B, K, k); ``valid``: (B,) bool, the rows that
+    have counterfactuals. Every product is multiplied by ``product_scale`` (features may come
+    unscaled). Zero when no row is valid.
+    """
+    scores = torch.einsum("bk,bjk->bj", phi, mu_counterfactual).float() * product_scale
+    weights = valid.to(scores.dtype)
+    count = weights.sum().clamp_min(1.0)
+    term = (scores.pow(2).mean(1) * weights).sum() / count
+    return term, {"repr/counterfactual_term": term.detach(),
+                  "repr/counterfactual_mean": ((scores.mean(1) * weights).sum() / count).detach()}
+
+
+def counterfactual_table(transitions: Transitions, rows: np.ndarray, normalizer: Normalizer,
+                         device: torch.device
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+    """The data's counterfactuals of ``rows``: (actions (R, K, act_dim), normalised next
+    states (R, K, obs_dim), valid (R,) bool), NaN replaced by 0 where a row has none; None
+    for data without them."""
+    if transitions.counterfactual_next_observations is None:
+        return None
+    valid = transitions.has_counterfactuals[rows]
+    actions = np.nan_to_num(transitions.counterfactual_actions[rows])
+    following = np.nan_to_num(normalizer(transitions.counterfactual_next_observations[rows]))
+    return tuple(torch.as_tensor(np.ascontiguousarray(a), device=device)
+                 for a in (actions, following.astype(np.float32), valid))
+
+
+def perturb(actions: torch.Tensor, count: int, noise: tuple[float, float],
+            generator: torch.Generator) -> torch.Tensor:
+    """(B, count, act_dim) perturbations clip(a + sigma 2 eps, -1, 1) of ``actions``
+    (B, act_dim) in [-1, 1], eps ~ N(0, I), sigma ~ U(noise) per draw: the noise std as a
+    share of the action box's width, as collection draws them."""
+    shape = (len(actions), count)
+    sigma = noise[0] + (noise[1] - noise[0]) * torch.rand(
+        (*shape, 1), generator=generator, device=actions.device)
+    eps = torch.randn((*shape, actions.shape[1]), generator=generator, device=actions.device)
+    return (actions[:, None, :] + sigma * 2.0 * eps).clamp(-1.0, 1.0)
+
+
+def real_transition_rows(observations: torch.Tensor, terminals: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: rows from a real state (absorbing indicator, the last coordinate, 0) whose
+    next state is real too (not terminal): where counterfactuals exist."""
+    return (observations[:, -1] < 0.5) & (terminals < 0.5)
+
+
+class OneStepModel(nn.Module):
+    """g(s, a) = s + MLP(s, a): the next state's real coordinates in normalised units (the
+    absorbing indicator, states' last coordinate, stays 0: counterfactual next states are
+    real states)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, hidden, obs_dim - 1)
+
+    def forward(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) next states of (..., obs_dim) states and (..., act_dim) actions."""
+        delta = self.net(torch.cat([observations, actions], -1))
+        following = observations[..., :-1] + delta
+        return torch.cat([following, torch.zeros_like(following[..., :1])], -1)
+
+    def loss(self, observations: torch.Tensor, actions: torch.Tensor,
+             next_observations: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Mean squared error of g on the ``valid`` rows (zero when there are none)."""
+        error = (self(observations, actions) - next_observations)[..., :-1].pow(2).mean(-1)
+        weights = valid.to(error.dtype)
+        return (error * weights).sum() / weights.sum().clamp_min(1.0)
+
+    @torch.no_grad()
+    def counterfactuals(self, observations: torch.Tensor, actions: torch.Tensor, count: int,
+                        noise: tuple[float, float], generator: torch.Generator) -> torch.Tensor:
+        """(B, count, obs_dim) predicted next states under :func:`perturb`'s actions."""
+        others = perturb(actions, count, noise, generator)
+        states = observations[:, None, :].expand(-1, count, -1)
+        return self(states, others)
