@@ -51,7 +51,8 @@ def parse_setting(text: str) -> tuple[str, dict[str, str]]:
 
 
 def pretrain_setting(task: str, fields: dict[str, str], steps: int, seed: int,
-                     counterfactuals: int, directory: Path):
+                     counterfactuals: int, directory: Path, medium_factor: int = MEDIUM_FACTOR,
+                     expert_dataset: str | None = None):
     from reprdice.algos.base import load_imitation_data
     from reprdice.algos.representation import RepresentationConfig
     from reprdice.config import from_dict
@@ -60,13 +61,13 @@ def pretrain_setting(task: str, fields: dict[str, str], steps: int, seed: int,
     from reprdice.training.pretraining import pretrain_into
 
     experts = EXPERTS.get(task, 1)
-    medium = directory.parent.parent / "data" / f"{task}_medium_{MEDIUM_FACTOR * experts}ep_cf{counterfactuals}.npz"
+    episodes = medium_factor * experts
+    medium = directory.parent.parent / "data" / f"{task}_medium_{episodes}ep_cf{counterfactuals}.npz"
     if not medium.exists():
-        source = ensure_dataset(task, "medium", episodes=MEDIUM_FACTOR * experts,
-                                counterfactuals=counterfactuals)
+        source = ensure_dataset(task, "medium", episodes=episodes, counterfactuals=counterfactuals)
         medium.parent.mkdir(parents=True, exist_ok=True)
         save_dataset(load_dataset(source), medium)
-    data = load_imitation_data(task, experts, aux_datasets=(str(medium),))
+    data = load_imitation_data(task, experts, expert_dataset, aux_datasets=(str(medium),))
     config = from_dict(RepresentationConfig, {**BASE, "steps": steps, **fields})
     return pretrain_into(directory, data, config, seed, "cpu")
 
@@ -79,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--counterfactuals", type=int, default=4)
+    parser.add_argument("--medium-factor", type=int, default=MEDIUM_FACTOR,
+                        help="medium trajectories per demonstration (the paper's 40)")
+    parser.add_argument("--expert-dataset", default=None, help="default: the shipped expert's")
     parser.add_argument("--out", type=Path, default=Path("runs/lab/representation-actions"))
     args = parser.parse_args(argv)
     import torch
@@ -95,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             directory = args.out / task / f"{name}-{args.steps}-seed{args.seed}"
             started = time.perf_counter()
             representation = pretrain_setting(task, fields, args.steps, args.seed,
-                                              args.counterfactuals, directory)
+                                              args.counterfactuals, directory,
+                                              args.medium_factor, args.expert_dataset)
             seconds = representation.provenance.get("wall_time_s", time.perf_counter() - started)
             diagnostics = representation.diagnostics
             for rows in ("auxiliary_", "expert_"):

@@ -169,32 +169,44 @@ def _tanh_log_det(pre_tanh: torch.Tensor) -> torch.Tensor:
     return (2.0 * (math.log(2.0) - pre_tanh - nn.functional.softplus(-2.0 * pre_tanh))).sum(-1)
 
 
-class PositiveFeatures(nn.Module):
-    """x -> softplus(MLP(x)) / sqrt(k): k non-negative features.
+class FeatureHead(nn.Module):
+    """x -> softplus(MLP(x)) / sqrt(k): k non-negative features, or with ``positive=False``
+    x -> MLP(x) / sqrt(k), k signed ones.
 
-    Non-negative phi and mu keep phi^T mu (a density-ratio estimate) >= 0 and let
-    ReprValueDICE keep mu(s)^T theta + 1 - gamma > 0 by construction. The 1/sqrt(k) scale
-    makes phi^T mu of order one at initialisation whatever k is, so the pre-training loss
-    starts near its optimum scale instead of at ~k.
+    Non-negative mu lets ReprValueDICE keep mu(s)^T theta + 1 - gamma > 0 by construction;
+    with a non-negative phi too, phi^T mu (a density-ratio estimate) is >= 0 everywhere. A
+    signed phi gives that up for features that can also subtract. The 1/sqrt(k) scale makes
+    phi^T mu of order one at initialisation whatever k is, so the pre-training loss starts
+    near its optimum scale instead of at ~k.
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int], feature_dim: int) -> None:
+    def __init__(self, in_dim: int, hidden: Sequence[int], feature_dim: int,
+                 positive: bool = True) -> None:
         super().__init__()
         self.body = mlp(in_dim, hidden, feature_dim)
         self.scale = 1.0 / math.sqrt(feature_dim)
+        self.positive = positive
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         return self.unscaled(inputs) * self.scale
 
     def unscaled(self, inputs: torch.Tensor) -> torch.Tensor:
-        """softplus(MLP(x)) without the 1/sqrt(k): callers that only need a product with a
+        """The features without the 1/sqrt(k): callers that only need a product with a
         vector fold the scale into that vector and save a pass over (batch, k)."""
-        return nn.functional.softplus(self.body(inputs))
+        pre = self.body(inputs)
+        return nn.functional.softplus(pre) if self.positive else pre
 
     def projected(self, inputs: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         """``unscaled(inputs).float() @ weights``, (batch,), with a cheaper backward
-        (:func:`softplus_projection`)."""
+        (:func:`softplus_projection`) for the softplus head."""
+        if not self.positive:
+            return _at_least_float32(self.body(inputs)) @ weights.float()
         return softplus_projection(self.body(inputs), weights)
+
+    def head_gradient(self, pre: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """d(h(pre)^T w)/d(pre), (batch, k), for the head h (softplus or identity) at the
+        body's outputs ``pre``: sigmoid(pre) * w, or w."""
+        return torch.sigmoid(pre) * weights if self.positive else weights.expand_as(pre)
 
 
 def _at_least_float32(tensor: torch.Tensor) -> torch.Tensor:
@@ -240,12 +252,12 @@ class DynamicsRepresentation(nn.Module):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, feature_dim: int,
-                 hidden: Sequence[int] = (256, 256)) -> None:
+                 hidden: Sequence[int] = (256, 256), signed_phi: bool = False) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.feature_dim, self.hidden = feature_dim, tuple(hidden)
-        self.phi_net = PositiveFeatures(obs_dim + act_dim, hidden, feature_dim)
-        self.mu_net = PositiveFeatures(obs_dim, hidden, feature_dim)
+        self.feature_dim, self.hidden, self.signed_phi = feature_dim, tuple(hidden), signed_phi
+        self.phi_net = FeatureHead(obs_dim + act_dim, hidden, feature_dim, positive=not signed_phi)
+        self.mu_net = FeatureHead(obs_dim, hidden, feature_dim)
 
     def phi(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         return self.phi_net(torch.cat([observations, actions], -1))
@@ -255,7 +267,8 @@ class DynamicsRepresentation(nn.Module):
 
     def config(self) -> dict:
         return {"obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                "feature_dim": self.feature_dim, "hidden": list(self.hidden)}
+                "feature_dim": self.feature_dim, "hidden": list(self.hidden),
+                "signed_phi": self.signed_phi}
 
 
 def orthogonal_init_(module: nn.Module, output_gain: float = 1.0) -> nn.Module:

@@ -13,7 +13,7 @@ minimiser of the loss becomes P(s'|s,a) / (p_n(s') + beta q(s'|s)), with q the d
 of the counterfactual next states: still a density ratio, shrunk where other actions from
 the same s lead.
 
-Two sources of s~':
+Sources of s~':
 
 - ``"data"``: the simulator's, recorded by ``reprdice collect --counterfactuals K``
   (:mod:`reprdice.experts.collect`), for data from a simulator;
@@ -22,6 +22,10 @@ Two sources of s~':
   fresh perturbed actions each update; no simulator needed. The model's errors are
   negatives too, so phi^T mu may learn to tell the model's states from real ones; the
   diagnostics' swap test with the simulator's own counterfactuals says whether it did.
+
+- temporally near negatives (:func:`temporal_neighbours`, their own weight): the next
+  states of the same episode's rows t-w .. t+w, states the system passes near s' that the
+  row's own (s, a) did not lead to.
 
 Rows without counterfactuals (absorbing rows, terminal transitions, data without them) are
 left out of C.
@@ -38,20 +42,49 @@ from reprdice.nets import mlp
 
 
 def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
-                        valid: torch.Tensor, product_scale: float = 1.0
+                        valid: torch.Tensor, product_scale: float = 1.0,
+                        name: str = "counterfactual"
                         ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """C of the module docstring; returns (C, metrics).
+    """C of the module docstring; returns (C, metrics ``repr/{name}_term`` and
+    ``repr/{name}_mean``, the mean phi^T mu at the negatives).
 
     ``phi``: (B, k); ``mu_counterfactual``: (B, K, k); ``valid``: (B,) bool, the rows that
-    have counterfactuals. Every product is multiplied by ``product_scale`` (features may come
-    unscaled). Zero when no row is valid.
+    have counterfactuals, or (B, K), each negative apart (C is then the mean over the valid
+    pairs). Every product is multiplied by ``product_scale`` (features may come unscaled).
+    Zero when nothing is valid.
     """
     scores = torch.einsum("bk,bjk->bj", phi, mu_counterfactual).float() * product_scale
     weights = valid.to(scores.dtype)
+    if weights.dim() == 1:
+        weights = weights[:, None].expand_as(scores)
     count = weights.sum().clamp_min(1.0)
-    term = (scores.pow(2).mean(1) * weights).sum() / count
-    return term, {"repr/counterfactual_term": term.detach(),
-                  "repr/counterfactual_mean": ((scores.mean(1) * weights).sum() / count).detach()}
+    term = (scores.pow(2) * weights).sum() / count
+    return term, {f"repr/{name}_term": term.detach(),
+                  f"repr/{name}_mean": ((scores * weights).sum() / count).detach()}
+
+
+def temporal_neighbours(transitions: Transitions, rows: np.ndarray, window: int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Temporally near negatives of each of ``rows`` (sorted rows of ``transitions``, the
+    ones trained on): the positions in ``rows`` of the rows t-window .. t+window (t itself
+    left out) of the same episode, (R, 2 window) int64, and which exist, (R, 2 window) bool.
+    A neighbour exists when it is a trained row of the same episode and both it and row t
+    go from a real state to a real state (their next states are then states the system
+    passes through near s', not the absorbing state)."""
+    if transitions.episodes is None:
+        raise ValueError("temporal negatives need the rows' episodes")
+    n = len(transitions)
+    position = np.full(n, -1, np.int64)
+    position[rows] = np.arange(len(rows))
+    real = ((transitions.observations[:, -1] < 0.5) & (transitions.terminals < 0.5)
+            if transitions.absorbing else transitions.terminals < 0.5)
+    offsets = np.array([d for d in range(-window, window + 1) if d], np.int64)
+    others = rows[:, None] + offsets[None, :]
+    inside = (others >= 0) & (others < n)
+    others = np.clip(others, 0, n - 1)
+    valid = (inside & (transitions.episodes[others] == transitions.episodes[rows][:, None])
+             & (position[others] >= 0) & real[others] & real[rows][:, None])
+    return np.where(valid, position[others], 0), valid
 
 
 def counterfactual_table(transitions: Transitions, rows: np.ndarray, normalizer: Normalizer,

@@ -16,7 +16,7 @@ Sign convention: the paper's Q (ValueDICE's nu is -Q); the dual descends J, the 
 ascends it (separate Adam optimisers: dual 1e-3, actor 1e-5). s0 are the batch's expert
 states (the paper, after ValueDICE Sec. 5.2; other choices: ``initial_states``).
 
-- Positivity by construction: mu >= 0 (softplus head) and theta = softplus(theta_raw) >= 0,
+- Positivity by construction: mu >= 0 (softplus head; phi may be signed) and theta = softplus(theta_raw) >= 0,
   so mu(s)^T theta + 1 - gamma >= 1 - gamma > 0; nothing is clamped, no gradient is cut.
 - theta starts as a constant vector with mean_{s~D_E} mu(s)^T theta = gamma: the log argument
   estimates d^pi(s)/d^E(s), which is 1 when the policy is the expert.
@@ -247,10 +247,12 @@ class ReprValueDICE(MinMaxUpdate):
                                         c.penalty_points, self.noise)
                 gradient = self._f_input_gradient(points)
                 if c.penalize_features:
-                    # d/dx softplus(z(x))^T w = (sigmoid(z) * w) dz/dx, with w = omega / sqrt(k).
+                    # d/dx h(z(x))^T w = (h'(z) * w) dz/dx, with w = omega / sqrt(k) and h
+                    # phi's head (softplus: h' = sigmoid).
                     omega_scaled = self.omega * phi_head.scale
                     gradient = gradient + relu_mlp_input_gradient(
-                        phi_head.body, points.detach(), lambda z: torch.sigmoid(z) * omega_scaled)
+                        phi_head.body, points.detach(),
+                        lambda z: phi_head.head_gradient(z, omega_scaled))
                 penalty = gradient_norm_penalty(gradient.float(), c.gradient_penalty_target)
         theta = nn.functional.softplus(self.theta_raw)
         phi_omega_expert, mu_theta, mu_theta_next = tables.project(index, self.omega, theta)

@@ -25,7 +25,7 @@ up on true next states (first term) and down on negatives (second).
   from reference code of the same group, which sometimes applies it to the positive pair,
   log(phi_i^T mu(s'_i))^2: that is a different regulariser and is not used here. The floor
   eps only guards log(0).
-- phi and mu have non-negative (softplus) heads (:class:`reprdice.nets.PositiveFeatures`),
+- phi and mu have non-negative (softplus) heads (:class:`reprdice.nets.FeatureHead`; ``signed_phi`` gives phi a plain linear head),
   so phi^T mu >= 0 everywhere.
 - When the batch's own next states are draws from p_n (D is the expert data and
   p_n = expert, or p_n = all states), the other rows' mu(s'_j) are the negatives, with the
@@ -55,7 +55,8 @@ import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
 from reprdice.algos.counterfactuals import (OneStepModel, counterfactual_table,
-                                            counterfactual_term, real_transition_rows)
+                                            counterfactual_term, real_transition_rows,
+                                            temporal_neighbours)
 from reprdice.config import Config, OptionError, option
 from reprdice.data import Normalizer, Transitions, TransitionSampler
 from reprdice.evaluation.ranking import ranking_actions, ranking_diagnostics, swap_accuracy
@@ -96,6 +97,16 @@ class RepresentationConfig(Config):
     """Random states each held-out transition is ranked against."""
     precision: str = option("float32", choices=PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
+    temporal_weight: float = option(0.0, ge=0.0)
+    """Weight of temporally near negatives: the same quadratic form at the next states of
+    the rows t-w .. t+w of row t's episode (``temporal_window`` w); 0 leaves them out (the
+    paper's loss). Not in the paper."""
+    temporal_window: int = option(3, ge=1, le=100)
+    """w, the rows either side of a row whose next states are its temporal negatives."""
+    signed_phi: bool = False
+    """phi(s, a) with a linear head instead of the softplus, features of either sign (mu
+    stays non-negative, as ReprValueDICE's log term needs); phi^T mu may then be negative.
+    Not in the paper."""
     counterfactual_weight: float = option(0.0, ge=0.0)
     """beta: weight of the counterfactual negatives, beta mean_k (phi(s,a)^T mu(s~'_k))^2
     per row over next states s~'_k that perturbed actions lead to from the row's state; 0
@@ -175,6 +186,10 @@ class RepresentationLearner:
             raise ValueError("counterfactual_weight > 0 with counterfactual_source='data' needs "
                              "data collected with counterfactuals (reprdice collect "
                              "--counterfactuals K); counterfactual_source='model' needs none")
+        self.temporal = None
+        if config.temporal_weight > 0:
+            self.temporal = tuple(torch.as_tensor(a, device=self.device) for a in
+                                  temporal_neighbours(transitions, train_rows, config.temporal_window))
         self.held_out = None
         if len(held_out):
             norm = self.normalizer
@@ -194,7 +209,7 @@ class RepresentationLearner:
         obs_dim, act_dim = transitions.observations.shape[1], transitions.actions.shape[1]
         with seeded(seed):
             self.nets = DynamicsRepresentation(obs_dim, act_dim, config.feature_dim,
-                                               config.hidden).to(self.device)
+                                               config.hidden, config.signed_phi).to(self.device)
             # The one-step model of the "model" counterfactual source, trained alongside.
             self.model = (OneStepModel(obs_dim, act_dim, config.hidden).to(self.device)
                           if config.counterfactual_weight > 0
@@ -218,6 +233,12 @@ class RepresentationLearner:
         elif self.config.counterfactual_weight > 0:
             _, following, valid = self.counterfactuals
             counterfactual = following.index_select(0, index), valid.index_select(0, index)
+        if self.temporal is not None:
+            near, valid = (table.index_select(0, index) for table in self.temporal)
+            states = self.sampler.table.next_observations.index_select(0, near.reshape(-1))
+            counterfactual = (counterfactual, (states.reshape(*near.shape, -1), valid))
+        else:
+            counterfactual = (counterfactual, None)
         if self.reuse_next_states:
             return batch, None, counterfactual
         negatives = torch.randint(len(self.negative_states), (self.config.batch_size,),
@@ -225,7 +246,7 @@ class RepresentationLearner:
         return batch, self.negative_states.index_select(0, negatives), counterfactual
 
     def update(self, batch: tuple[Any, torch.Tensor | None, Any]) -> dict[str, torch.Tensor]:
-        transitions, negatives, counterfactual = batch
+        transitions, negatives, (counterfactual, temporal) = batch
         phi_head, mu_head = self.nets.phi_net, self.nets.mu_net
         scale = phi_head.scale * mu_head.scale
         with autocast(self.config.precision, self.device):
@@ -235,9 +256,11 @@ class RepresentationLearner:
             parts = [transitions.next_observations]
             if negatives is not None:
                 parts.append(negatives)
-            if counterfactual is not None:
-                following = counterfactual[0]
-                parts.append(following.reshape(-1, following.shape[-1]))
+            extra = [(name, states, valid, weight) for name, pair, weight in (
+                ("counterfactual", counterfactual, self.config.counterfactual_weight),
+                ("temporal", temporal, self.config.temporal_weight)) if pair is not None
+                for states, valid in [pair]]
+            parts += [states.reshape(-1, states.shape[-1]) for _, states, _, _ in extra]
             mu_all = mu_head.unscaled(torch.cat(parts) if len(parts) > 1 else parts[0])
             mu_next, mu_all = mu_all[:len(phi)], mu_all[len(phi):]
             mu_negative = None
@@ -245,10 +268,12 @@ class RepresentationLearner:
                 mu_negative, mu_all = mu_all[:len(negatives)], mu_all[len(negatives):]
             loss, metrics = representation_loss(phi, mu_next, mu_negative, self.config.log_reg,
                                                 self.config.log_floor, product_scale=scale)
-            if counterfactual is not None:
+            for name, states, valid, weight in extra:
+                count = states.shape[0] * states.shape[1]
                 term, term_metrics = counterfactual_term(
-                    phi, mu_all.reshape(*following.shape[:2], -1), counterfactual[1], scale)
-                loss = loss + self.config.counterfactual_weight * term
+                    phi, mu_all[:count].reshape(*states.shape[:2], -1), valid, scale, name)
+                mu_all = mu_all[count:]
+                loss = loss + weight * term
                 metrics.update(term_metrics, **{"repr/loss": loss.detach()})
         if self.model is not None:
             # The model's own least squares; its counterfactuals above carry no gradient.

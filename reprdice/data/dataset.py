@@ -59,6 +59,9 @@ class Transitions:
     """First state of every episode (the initial-state distribution)."""
     absorbing: bool = False
     """Whether states carry the absorbing indicator as their last coordinate."""
+    episodes: np.ndarray | None = None
+    """(N,) int64, or None: the episode each row belongs to (rows of an episode are
+    consecutive and in time order)."""
     counterfactual_actions: np.ndarray | None = None
     """(N, K, act_dim): K other actions from each row's s, or None for data without them;
     NaN on rows that have none (the absorbing rows, rows from data without them)."""
@@ -333,6 +336,7 @@ class EpisodeDataset:
             terminals=np.concatenate(terminals).astype(np.float32),
             initial_observations=np.concatenate(initial).astype(np.float32),
             absorbing=absorbing,
+            episodes=np.concatenate([np.full(len(o), i, np.int64) for i, o in enumerate(obs)]),
             counterfactual_actions=(np.concatenate(cf_actions).astype(np.float32)
                                     if with_counterfactuals else None),
             counterfactual_next_observations=(np.concatenate(cf_next).astype(np.float32)

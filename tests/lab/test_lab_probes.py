@@ -220,3 +220,23 @@ def test_diagnose_policy_reads_the_environment_a_run_trained_on(tmp_path):
         {"run": {"task": "go2-walk", "env_options": {"dynamics": "real"}}}))
     assert diagnose.run_env_options(run) == {"dynamics": "real"}
     assert diagnose.run_env_options(tmp_path / "policy.pt") is None  # a bare policy file
+
+
+def test_representation_actions_tables_each_setting_per_source(tmp_path, hopper_expert_file,
+                                                               capsys):
+    probe = _load_probe("representation_actions")
+    tiny = "feature_dim=8,hidden=16,batch_size=32,holdout_fraction=0.2"
+    assert probe.main(["--tasks", "hopper", "--steps", "20", "--counterfactuals", "2",
+                       "--medium-factor", "2", "--expert-dataset", str(hopper_expert_file),
+                       "--setting", f"paper={tiny}",
+                       "--setting", f"cf={tiny},counterfactual_weight=0.1",
+                       "--out", str(tmp_path / "out")]) == 0
+    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| hopper")]
+    # "| hopper | setting | rows | c | a x4 | b | s |"
+    rows = {(cells[1], cells[2]): cells for cells in (line.split(" | ") for line in table)}
+    assert {("paper", "auxiliary"), ("paper", "expert"), ("cf", "auxiliary"),
+            ("cf", "expert")} <= set(rows)
+    auxiliary = rows[("cf", "auxiliary")]
+    assert all(0.0 <= float(v) <= 1.0 for v in auxiliary[3:9])  # (c), (a) x4, (b)
+    assert rows[("cf", "expert")][8] == "-"  # expert rows have no counterfactuals
+    assert probe.main(["--setting", "=x"]) == 2

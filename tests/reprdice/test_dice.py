@@ -395,18 +395,22 @@ def test_feature_table_projection_is_the_same_gathered_or_whole():
     torch.testing.assert_close(whole[1], tables.mu[index] @ theta)
 
 
-def test_written_out_feature_gradient_equals_autograd():
-    # grad_x softplus(z(x))^T w for the positive-feature heads, and its derivative in w.
+@pytest.mark.parametrize("positive", [True, False])
+def test_written_out_feature_gradient_equals_autograd(positive):
+    # grad_x h(z(x))^T w for the feature heads (softplus, or the signed phi's identity),
+    # and its derivative in w.
     torch.manual_seed(0)
     from reprdice.algos.dice import relu_mlp_input_gradient
-    from reprdice.nets import PositiveFeatures
-    features = PositiveFeatures(5, (16, 16), 32)
+    from reprdice.nets import FeatureHead
+    features = FeatureHead(5, (16, 16), 32, positive=positive)
     points = torch.randn(7, 5, requires_grad=True)
     weights = torch.randn(32, requires_grad=True)
     (reference,) = torch.autograd.grad((features.unscaled(points) @ weights).sum(), points,
                                        create_graph=True)
     fast = relu_mlp_input_gradient(features.body, points.detach(),
-                                   lambda z: torch.sigmoid(z) * weights)
+                                   lambda z: features.head_gradient(z, weights))
+    torch.testing.assert_close(features.projected(points, weights),
+                               features.unscaled(points) @ weights)
     torch.testing.assert_close(fast, reference)
     (grad_fast,) = torch.autograd.grad(fast.norm(dim=-1).sum(), weights)
     (grad_reference,) = torch.autograd.grad(reference.norm(dim=-1).sum(), weights)
@@ -416,12 +420,12 @@ def test_written_out_feature_gradient_equals_autograd():
 def test_softplus_projection_matches_the_plain_expression():
     # Its hand-written backward against autograd's, in float64 (finite differences) and on
     # the features' own float32 pass (what ReprValueDICE replaced).
-    from reprdice.nets import PositiveFeatures, softplus_projection
+    from reprdice.nets import FeatureHead, softplus_projection
     torch.manual_seed(0)
     pre = (torch.randn(6, 9, dtype=torch.float64) * 4).requires_grad_()
     weights = torch.randn(9, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(softplus_projection, (pre, weights))
-    features = PositiveFeatures(5, (16, 16), 32)
+    features = FeatureHead(5, (16, 16), 32)
     points = torch.randn(7, 5, requires_grad=True)
     omega = torch.randn(32, requires_grad=True)
     fast = features.projected(points, omega)

@@ -19,7 +19,7 @@ from reprdice.algos.representation_artifact import META_FILE, WEIGHTS_FILE, Repr
 from reprdice.evaluation.ranking import (ACTION_NOISE_LEVELS, ACTION_RANKINGS, RANDOM_ACTIONS,
                                          action_ranking_accuracy, ranking_actions,
                                          ranking_diagnostics, swap_accuracy)
-from reprdice.nets import DynamicsRepresentation, PositiveFeatures
+from reprdice.nets import DynamicsRepresentation, FeatureHead
 from reprdice.training.pretraining import CHECKPOINT_FILE, interrupted_step, pretrain
 from reprdice.training.sinks import JsonlSink, MemorySink
 
@@ -54,7 +54,7 @@ def test_log_term_is_floored_not_infinite_when_features_vanish():
 
 def test_features_are_non_negative_under_adversarial_weights():
     torch.manual_seed(0)
-    heads = PositiveFeatures(5, (16,), 8)
+    heads = FeatureHead(5, (16,), 8)
     with torch.no_grad():
         for p in heads.parameters():
             p.mul_(1e3).sub_(1e3)  # huge, mostly negative pre-activations
@@ -364,7 +364,8 @@ def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_pat
                                   holdout_fraction=0.2)
     learner = make_learner(data, config, seed=0, device="cpu")
     batch = learner.next_batch()
-    following, valid = batch[2]
+    (following, valid), temporal = batch[2]
+    assert temporal is None
     assert following.shape == (64, 2, expert.obs_dim + 1)
     # The expert rows (no counterfactuals) and terminal rows are left out, the rest used.
     assert 0 < valid.sum() < 64 or valid.all()
@@ -439,3 +440,48 @@ def test_model_counterfactuals_train_with_phi_mu_and_resume_exactly(tmp_path):
         assert torch.equal(a, b)
     with pytest.raises(ValueError, match="counterfactual_noise: low 0.5 is above high 0.2"):
         RepresentationConfig(counterfactual_noise=(0.5, 0.2))
+
+
+def test_temporal_neighbours_stay_in_their_episode_and_off_absorbing_and_held_out_rows():
+    from reprdice.algos.counterfactuals import temporal_neighbours
+    from reprdice.data import EpisodeDataset
+
+    def episode(length, terminated):
+        return {"observations": np.arange(length + 1, dtype=np.float32)[:, None].repeat(2, 1),
+                "actions": np.zeros((length, 1), np.float32), "rewards": np.zeros(length),
+                "terminated": terminated, "truncated": not terminated}
+    # Episode 0: 3 steps, terminated (rows 0-2, then the absorbing row 3); episode 1: rows 4-7.
+    transitions = EpisodeDataset.from_episodes([episode(3, True), episode(4, False)]).transitions(
+        absorbing=True)
+    assert transitions.episodes.tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    rows = np.array([0, 1, 2, 3, 4, 5, 7])  # row 6 held out
+    index, valid = temporal_neighbours(transitions, rows, window=1)
+    # Offsets -1, +1. Row 0: no row before, row 1 real -> position 1. Row 1: rows 0 and 2,
+    # but row 2's next state is the absorbing one. Row 2 leads to the absorbing state: none.
+    assert valid.tolist() == [[False, True], [True, False], [False, False], [False, False],
+                              [False, True], [True, False], [False, False]]
+    assert index[0, 1] == 1 and index[1, 0] == 0 and index[4, 1] == 5 and index[5, 0] == 4
+
+
+def test_signed_phi_and_temporal_negatives_train_and_round_trip(tmp_path):
+    dataset = linear_system_episodes(3, 60, seed=0, obs_dim=2, act_dim=1, noise=0.05,
+                                     terminate_first=True, expert=False)
+    data = ImitationData("linear", dataset)
+    config = RepresentationConfig(feature_dim=16, hidden=(32,), batch_size=32, steps=50,
+                                  signed_phi=True, temporal_weight=0.5, temporal_window=2)
+    learner = make_learner(data, config, seed=0, device="cpu")
+    batch = learner.next_batch()
+    states, valid = batch[2][1]
+    assert states.shape == (32, 4, 3) and valid.shape == (32, 4) and valid.any()
+    metrics = learner.update(batch)
+    total = (metrics["repr/contrastive"] + config.log_reg * metrics["repr/log_term"]
+             + 0.5 * metrics["repr/temporal_term"])
+    assert metrics["repr/loss"].item() == pytest.approx(total.item(), rel=1e-5)
+    representation = pretrain(data, config, seed=0, out=tmp_path / "signed")
+    features = representation.nets.phi(torch.randn(200, 3), torch.rand(200, 1))
+    assert (features < 0).any()  # a signed head
+    assert torch.all(representation.nets.mu(torch.randn(200, 3)) >= 0)
+    loaded = Representation.load(tmp_path / "signed")
+    assert loaded.nets.signed_phi
+    inputs = torch.randn(5, 3), torch.rand(5, 1)
+    torch.testing.assert_close(loaded.nets.phi(*inputs), representation.nets.phi(*inputs))
