@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from reprdice.data import Normalizer, Transitions
+from reprdice.data import Transitions
 from reprdice.nets import mlp
 
 
@@ -85,21 +85,6 @@ def temporal_neighbours(transitions: Transitions, rows: np.ndarray, window: int
     valid = (inside & (transitions.episodes[others] == transitions.episodes[rows][:, None])
              & (position[others] >= 0) & real[others] & real[rows][:, None])
     return np.where(valid, position[others], 0), valid
-
-
-def counterfactual_table(transitions: Transitions, rows: np.ndarray, normalizer: Normalizer,
-                         device: torch.device
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
-    """The data's counterfactuals of ``rows``: (actions (R, K, act_dim), normalised next
-    states (R, K, obs_dim), valid (R,) bool), NaN replaced by 0 where a row has none; None
-    for data without them."""
-    if transitions.counterfactual_next_observations is None:
-        return None
-    valid = transitions.has_counterfactuals[rows]
-    actions = np.nan_to_num(transitions.counterfactual_actions[rows])
-    following = np.nan_to_num(normalizer(transitions.counterfactual_next_observations[rows]))
-    return tuple(torch.as_tensor(np.ascontiguousarray(a), device=device)
-                 for a in (actions, following.astype(np.float32), valid))
 
 
 def perturb(actions: torch.Tensor, count: int, noise: tuple[float, float],

@@ -54,12 +54,11 @@ import numpy as np
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.counterfactuals import (OneStepModel, counterfactual_table,
-                                            counterfactual_term, real_transition_rows,
-                                            temporal_neighbours)
+from reprdice.algos.counterfactuals import (OneStepModel, counterfactual_term,
+                                            real_transition_rows, temporal_neighbours)
 from reprdice.config import Config, OptionError, option
-from reprdice.data import Normalizer, Transitions, TransitionSampler
-from reprdice.evaluation.ranking import ranking_actions, ranking_diagnostics, swap_accuracy
+from reprdice.data import Normalizer, Transitions, TransitionSampler, counterfactual_table
+from reprdice.evaluation.ranking import HeldOutRankings
 from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast
 
 NEGATIVE_SOURCES = ("expert", "all")
@@ -180,7 +179,8 @@ class RepresentationLearner:
         self.reuse_next_states = reuse_next_states and config.in_batch_negatives
         self.negative_states = torch.as_tensor(self.normalizer(negative_states), device=self.device)
         self.negative_generator = torch_generator(seed, 2, self.device)
-        self.counterfactuals = counterfactual_table(transitions, train_rows, self.normalizer, self.device)
+        self.counterfactuals = counterfactual_table(transitions, train_rows, self.normalizer,
+                                                    self.device)
         from_data = config.counterfactual_weight > 0 and config.counterfactual_source == "data"
         if from_data and self.counterfactuals is None:
             raise ValueError("counterfactual_weight > 0 with counterfactual_source='data' needs "
@@ -190,22 +190,10 @@ class RepresentationLearner:
         if config.temporal_weight > 0:
             self.temporal = tuple(torch.as_tensor(a, device=self.device) for a in
                                   temporal_neighbours(transitions, train_rows, config.temporal_window))
-        self.held_out = None
-        if len(held_out):
-            norm = self.normalizer
-            ranking = rng.choice(len(negative_states), size=config.ranking_states)
-            self.held_out = tuple(torch.as_tensor(a, device=self.device) for a in (
-                norm(transitions.observations[held_out]), transitions.actions[held_out],
-                norm(transitions.next_observations[held_out]), norm(negative_states[ranking])))
-            # Drawn after everything else from rng, so the split and the states stay as before.
-            self.ranking_actions = [torch.as_tensor(a, device=self.device)
-                                    for a in ranking_actions(transitions.actions[held_out], rng)]
-            self.held_out_counterfactuals = counterfactual_table(transitions, held_out, self.normalizer, self.device)
-            # Which held-out rows are expert data, when there is auxiliary data besides.
-            self.held_out_sources = {}
-            if expert_rows is not None and 0 < expert_rows < len(transitions):
-                is_expert = torch.as_tensor(held_out < expert_rows, device=self.device)
-                self.held_out_sources = {"expert_": is_expert, "auxiliary_": ~is_expert}
+        # Drawn after the split from rng, so the split and the held-out draws stay as before.
+        self.held_out = (HeldOutRankings(transitions, held_out, negative_states,
+                                         config.ranking_states, self.normalizer, rng,
+                                         self.device, expert_rows) if len(held_out) else None)
         obs_dim, act_dim = transitions.observations.shape[1], transitions.actions.shape[1]
         with seeded(seed):
             self.nets = DynamicsRepresentation(obs_dim, act_dim, config.feature_dim,
@@ -291,27 +279,11 @@ class RepresentationLearner:
         """Held-out ranking accuracy and loss (negatives: the random p_n states)."""
         if self.held_out is None:
             return {}
-        obs, act, next_obs, random_states = self.held_out
-        loss, _ = representation_loss(self.nets.phi(obs, act), self.nets.mu(next_obs),
-                                      self.nets.mu(random_states), self.config.log_reg,
-                                      self.config.log_floor)
-        out = {"repr/heldout_loss": loss}
-        everything = torch.ones(len(obs), dtype=torch.bool, device=self.device)
-        for prefix, rows in {"": everything, **self.held_out_sources}.items():
-            if not rows.any():
-                continue
-            out.update(ranking_diagnostics(
-                self.nets, obs[rows], act[rows], next_obs[rows], random_states,
-                [others if others.dim() == 2 else others[:, rows]
-                 for others in self.ranking_actions], prefix=f"repr/{prefix}"))
-            if self.held_out_counterfactuals is not None:
-                cf_actions, cf_next, valid = self.held_out_counterfactuals
-                keep = rows & valid  # the swap test needs a counterfactual pair
-                if keep.any():
-                    out[f"repr/{prefix}swap_accuracy"] = swap_accuracy(
-                        self.nets, obs[keep], act[keep], next_obs[keep], cf_actions[keep],
-                        cf_next[keep])
-        return out
+        held = self.held_out
+        loss, _ = representation_loss(
+            self.nets.phi(held.observations, held.actions), self.nets.mu(held.next_observations),
+            self.nets.mu(held.random_states), self.config.log_reg, self.config.log_floor)
+        return {"repr/heldout_loss": loss, **held(self.nets)}
 
     def state_dict(self) -> dict[str, Any]:
         return {"nets": self.nets.state_dict(), "optimizer": self.optimizer.state_dict(),

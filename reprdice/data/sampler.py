@@ -78,3 +78,18 @@ class TransitionSampler:
 
     def load_state_dict(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
+
+
+def counterfactual_table(transitions: Transitions, rows: np.ndarray, normalizer: Normalizer,
+                         device: torch.device
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+    """The data's counterfactuals of ``rows``: (actions (R, K, act_dim), normalised next
+    states (R, K, obs_dim), valid (R,) bool), NaN replaced by 0 where a row has none; None
+    for data without them."""
+    if transitions.counterfactual_next_observations is None:
+        return None
+    valid = transitions.has_counterfactuals[rows]
+    actions = np.nan_to_num(transitions.counterfactual_actions[rows])
+    following = np.nan_to_num(normalizer(transitions.counterfactual_next_observations[rows]))
+    return tuple(torch.as_tensor(np.ascontiguousarray(a), device=device)
+                 for a in (actions, following.astype(np.float32), valid))

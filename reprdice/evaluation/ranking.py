@@ -31,6 +31,8 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from reprdice.data import Normalizer, Transitions, counterfactual_table
+
 RANDOM_ACTIONS = 16  # other actions each held-out transition is ranked against
 ACTION_NOISE_LEVELS = (0.05, 0.2, 0.5)  # stds of the local rankings' noise, shares of the box's width
 # Diagnostic names of the action rankings: the uniform one, then one per noise level; the
@@ -125,6 +127,54 @@ def ranking_diagnostics(nets: Features, observations: torch.Tensor, actions: tor
         out[prefix + name] = action_ranking_accuracy(nets, observations, actions,
                                                      next_observations, others)
     return out
+
+
+class HeldOutRankings:
+    """The rankings of a pre-training's held-out rows, drawn once: their normalised
+    (s, a, s'), random states from p_n, the other actions of every (a), the data's
+    counterfactuals for (b) and, with ``expert_rows``, which rows are expert data.
+
+    ``rng`` draws the random states, then the actions, in that order.
+    """
+
+    def __init__(self, transitions: Transitions, rows: np.ndarray, negative_states: np.ndarray,
+                 random_state_count: int, normalizer: Normalizer, rng: np.random.Generator,
+                 device: torch.device, expert_rows: int | None = None) -> None:
+        chosen = rng.choice(len(negative_states), size=random_state_count)
+        self.observations, self.actions, self.next_observations, self.random_states = (
+            torch.as_tensor(a, device=device) for a in (
+                normalizer(transitions.observations[rows]), transitions.actions[rows],
+                normalizer(transitions.next_observations[rows]),
+                normalizer(negative_states[chosen])))
+        self.other_actions = [torch.as_tensor(a, device=device)
+                              for a in ranking_actions(transitions.actions[rows], rng)]
+        self.counterfactuals = counterfactual_table(transitions, rows, normalizer, device)
+        everything = torch.ones(len(rows), dtype=torch.bool, device=device)
+        self.sources = {"": everything}  # diagnostic name prefix -> rows
+        if expert_rows is not None and 0 < expert_rows < len(transitions):
+            is_expert = torch.as_tensor(rows < expert_rows, device=device)
+            self.sources.update({"expert_": is_expert, "auxiliary_": ~is_expert})
+
+    @torch.no_grad()
+    def __call__(self, nets: Features) -> dict[str, torch.Tensor]:
+        """``repr/{source}{name}`` for every source (all rows, and expert and auxiliary
+        rows apart) and ranking; the swap test where rows have counterfactuals."""
+        out: dict[str, torch.Tensor] = {}
+        s, a, s_next = self.observations, self.actions, self.next_observations
+        for prefix, rows in self.sources.items():
+            if not rows.any():
+                continue
+            out.update(ranking_diagnostics(
+                nets, s[rows], a[rows], s_next[rows], self.random_states,
+                [others if others.dim() == 2 else others[:, rows] for others in self.other_actions],
+                prefix=f"repr/{prefix}"))
+            if self.counterfactuals is not None:
+                cf_actions, cf_next, valid = self.counterfactuals
+                keep = rows & valid  # the swap test needs a counterfactual pair
+                if keep.any():
+                    out[f"repr/{prefix}swap_accuracy"] = swap_accuracy(
+                        nets, s[keep], a[keep], s_next[keep], cf_actions[keep], cf_next[keep])
+        return out
 
 
 def action_ranking_text(diagnostics: Mapping[str, Any]) -> str:
