@@ -64,6 +64,8 @@ class Episode:
     feature_source: str | None = None
     point_frames: np.ndarray | None = None
     """Per projected point: the frame of this episode it belongs to, or -1."""
+    summary: str = ""
+    """The representation's diagnostics in markdown (app.viewer.projections), or ""."""
 
     @property
     def last_frame(self) -> int:
@@ -87,6 +89,8 @@ def load_episode(name: str, path: Path, projection: Path | None) -> Episode:
             frames = saved["frame"]
             episode.source_names = [str(n) for n in saved["source_names"]]
             episode.feature_source = str(saved["feature_source"])
+            if "summary" in saved.files:  # absent from projections saved before it was
+                episode.summary = str(saved["summary"])
         index = episode_index(name)
         # Frame f of episode e is saved as e * 100000 + f (see app.viewer.projections).
         own = (frames >= 0) & (frames // 100_000 == index)
@@ -187,6 +191,7 @@ class ClientView:
             self._features, self._highlight = None, None
             if episode.points is not None:
                 self._features = self._add_projection(scene, episode)
+            self.legend.content = LEGEND + (f"<br><br>{episode.summary}" if episode.summary else "")
             self.episode, self.frame, self._carry = episode, 0, 0.0
             self.frame_slider.max = episode.last_frame
             self.frame_slider.value = 0

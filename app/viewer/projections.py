@@ -11,7 +11,7 @@ without touching the projection code.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -141,6 +141,33 @@ def _sample_dataset(path: str, count: int, seed: int) -> tuple[np.ndarray, np.nd
     return dataset.observations[chosen], dataset.actions[action_rows]
 
 
+def representation_summary(diagnostics: Mapping[str, float]) -> str:
+    """The representation's held-out rankings as a few markdown lines: how well phi^T mu
+    tells the next state from random ones (c) and the taken action from others (a: uniform,
+    near the taken one at 5/20/50 %), and the swap test (b), over all held-out rows and,
+    where the data has them, its auxiliary rows. "" for an artifact without them."""
+    from reprdice.evaluation.ranking import ACTION_NOISE_LEVELS, ACTION_RANKINGS
+
+    lines = []
+    for prefix, label in (("", "held-out rows"), ("auxiliary_", "auxiliary rows")):
+        state = diagnostics.get(f"repr/{prefix}ranking_accuracy")
+        if state is None:
+            continue
+        actions = [diagnostics.get(f"repr/{prefix}{name}") for name in ACTION_RANKINGS]
+        names = ["uniform", *(f"{round(100 * level)} %" for level in ACTION_NOISE_LEVELS)]
+        parts = [f"{name} {value:.2f}" for name, value in zip(names, actions) if value is not None]
+        line = f"{label}: next state {state:.2f}"
+        if parts:
+            line += " · action " + ", ".join(parts)
+        swap = diagnostics.get(f"repr/{prefix}swap_accuracy")
+        if swap is not None:
+            line += f" · swap test {swap:.2f}"
+        lines.append(line)
+    if not lines:
+        return ""
+    return "**phi(s,a) ranks** (0.5 is chance)<br>" + "<br>".join(lines)
+
+
 def project_features(policy: Any, policy_source: str, task: str, rollouts: list[Rollout],
                      path: Path, seed: int = 0) -> dict[str, Any] | None:
     """PCA of features of expert, auxiliary and policy states into ``path``; None when
@@ -172,8 +199,10 @@ def project_features(policy: Any, policy_source: str, task: str, rollouts: list[
     labels = np.concatenate([np.full(len(obs), code, np.int8) for code, obs, _, _ in groups])
     frames = np.concatenate([f for *_, f in groups]).astype(np.int64)
     path.parent.mkdir(parents=True, exist_ok=True)
+    summary = (representation_summary(source.representation.diagnostics)
+               if isinstance(source, RepresentationFeatures) else "")
     np.savez_compressed(path, points=points, source=labels, frame=frames,
                         source_names=np.array(SOURCES), feature_source=source.name,
-                        explained_variance=explained)
+                        explained_variance=explained, summary=np.array(summary))
     return {"path": str(path), "points": int(len(points)), "feature_source": source.name,
             "explained_variance": explained.tolist()}

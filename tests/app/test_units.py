@@ -112,3 +112,18 @@ def test_serve_on_ray_without_ray_installed_says_what_to_install(monkeypatch, tm
     error = capsys.readouterr().err.strip()
     assert "pip install 'reprdice[cluster]'" in error and "\n" not in error
     assert not (tmp_path / "reprdice.db").exists()
+
+
+def test_representation_summary_reads_the_artifacts_rankings():
+    from app.viewer.projections import representation_summary
+
+    assert representation_summary({}) == ""
+    summary = representation_summary({
+        "repr/ranking_accuracy": 0.991, "repr/action_ranking_accuracy": 0.7,
+        "repr/local_action_ranking_accuracy": 0.55, "repr/action_ranking_20": 0.61,
+        "repr/action_ranking_50": 0.68, "repr/auxiliary_ranking_accuracy": 0.99,
+        "repr/auxiliary_action_ranking_20": 0.83, "repr/auxiliary_swap_accuracy": 0.93})
+    lines = summary.split("<br>")
+    assert lines[1] == ("held-out rows: next state 0.99 · action uniform 0.70, 5 % 0.55, "
+                        "20 % 0.61, 50 % 0.68")
+    assert lines[2] == "auxiliary rows: next state 0.99 · action 20 % 0.83 · swap test 0.93"
