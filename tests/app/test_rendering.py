@@ -32,6 +32,9 @@ def test_evaluate_job_writes_video_rollout_and_projection(client, tiny_expert_da
     assert artifacts["rollouts/projection.npz"]["kind"] == "projection"
     export = client.get(artifacts["rollouts/episode_0.html"]["url"])
     assert export.headers["content-type"].startswith("text/html")
+    # A job's page runs sandboxed, off the app's origin.
+    assert export.headers["content-security-policy"] == "sandbox allow-scripts"
+    assert export.headers["x-content-type-options"] == "nosniff"
     assert "__VISER_EMBED_DATA__" in export.text  # plays offline from the embedded recording
 
     video = client.get(artifacts["videos/episode_0.mp4"]["url"])

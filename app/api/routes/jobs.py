@@ -186,6 +186,12 @@ def download_artifact(job_id: JobIdPath,
     except FileNotFoundError:
         raise HTTPException(404, f"job {job_id} has no artifact {name!r}") from None
     media = artifacts.media_type(path)
-    # Videos and exported pages open in the browser; everything else downloads.
-    return FileResponse(path, media_type=media,
+    # Videos and exported pages open in the browser; everything else downloads. An exported
+    # page is a job's output, not the app's: it runs sandboxed, in an origin of its own
+    # (its scripts play the recording embedded in it, and reach neither the session
+    # cookie nor the API as the user).
+    headers = {"X-Content-Type-Options": "nosniff"}
+    if media == "text/html":
+        headers["Content-Security-Policy"] = "sandbox allow-scripts"
+    return FileResponse(path, media_type=media, headers=headers,
                         filename=None if media in ("video/mp4", "text/html") else path.name)
