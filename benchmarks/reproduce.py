@@ -28,9 +28,9 @@ Budgets (updates, evaluation every, episodes per evaluation, representation k an
   tiny   smoke test: 200 updates, every 100, 2 episodes, k=32 (minutes)
   small  10k updates, every 1000, 10 episodes, k=256, 5k pre-training updates: one task and
          3 seeds of both experiments in about an hour on 2 idle cores with --jobs 2
-  medium 50k updates, every 2500, 10 episodes, k=1024, 20k pre-training updates: long enough
-         for the DICE methods (actor lr 1e-5) to converge; about 40 min per task and seed of
-         experiment 1 on one idle core
+  medium 50k updates, every 2500, 20 episodes (the paper's protocol), k=1024, 20k
+         pre-training updates: long enough for the DICE methods (actor lr 1e-5) to converge,
+         the reported budget; about 40 min per task and seed of experiment 1 on one idle core
   full   the paper: 100k updates, every 1000, 20 episodes, k=1024, 100k pre-training updates
          (many hours on 2 cores; meant for a bigger machine or a GPU)
 """
@@ -76,7 +76,7 @@ BUDGETS = {
                    {name: {"batch_size": 64} for name in ("bc", "valuedice", "reprdice",
                                                           "demodice", "dwbc")}),
     "small": Budget(10_000, 1000, 10, {"feature_dim": 256, "steps": 5000}),
-    "medium": Budget(50_000, 2500, 10, {"feature_dim": 1024, "steps": 20_000}),
+    "medium": Budget(50_000, 2500, 20, {"feature_dim": 1024, "steps": 20_000}),
     "full": Budget(100_000, 1000, 20, {"feature_dim": 1024, "steps": 100_000}),
 }
 # Representation settings: the data each is pre-trained on, and what it changes in the

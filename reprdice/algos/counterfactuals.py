@@ -33,12 +33,57 @@ left out of C.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 from torch import nn
 
+from reprdice.config import Config, OptionError, option
 from reprdice.data import Transitions
 from reprdice.nets import mlp
+
+COUNTERFACTUAL_SOURCES = ("data", "model")
+
+
+@dataclass(frozen=True)
+class ExtraNegatives(Config):
+    """The representation config's options for negatives beyond the paper's random states
+    (:class:`reprdice.algos.representation.RepresentationConfig` inherits them); all off
+    by default."""
+
+    temporal_weight: float = option(0.0, ge=0.0)
+    """Weight of temporally near negatives: the same quadratic form at the next states of
+    the rows t-w .. t+w of row t's episode (``temporal_window`` w); 0 leaves them out (the
+    paper's loss). Not in the paper."""
+    temporal_window: int = option(3, ge=1, le=100)
+    """w, the rows either side of a row whose next states are its temporal negatives."""
+    counterfactual_weight: float = option(0.0, ge=0.0)
+    """beta: weight of the counterfactual negatives, beta mean_k (phi(s,a)^T mu(s~'_k))^2
+    per row over next states s~'_k that perturbed actions lead to from the row's state; 0
+    leaves them out (the paper's loss). Not in the paper: this product's extension."""
+    counterfactual_source: str = option("data", choices=COUNTERFACTUAL_SOURCES)
+    """Where s~'_k come from: the data's (a simulator's, recorded by collect
+    --counterfactuals K), or a one-step model g(s, a) fitted on the same transitions
+    alongside phi and mu, s~' = g(s, a~) (no simulator needed)."""
+    counterfactual_pairs: bool = False
+    """Also take each counterfactual (s, a~_k, s~'_k) as a positive pair, every other
+    pairing of a row's actions and next states as a negative (instead of the negatives
+    alone): phi must explain each counterfactual next state by its own action. Not in the
+    paper."""
+    counterfactual_count: int = option(4, ge=1, le=64)
+    """K, counterfactual actions per row with the model source."""
+    counterfactual_noise: tuple[float, float] = option((0.2, 0.5), item_ge=0.0)
+    """The model source's perturbations a~ = clip(a + sigma 2 eps, -1, 1): sigma uniform in
+    (low, high), as a share of the action box's width."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        low, high = self.counterfactual_noise
+        if low > high:
+            raise OptionError("counterfactual_noise", f"low {low} is above high {high}")
+
+
 
 
 def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
@@ -61,6 +106,35 @@ def counterfactual_term(phi: torch.Tensor, mu_counterfactual: torch.Tensor,
     term = (scores.pow(2) * weights).sum() / count
     return term, {f"repr/{name}_term": term.detach(),
                   f"repr/{name}_mean": ((scores * weights).sum() / count).detach()}
+
+
+def counterfactual_pairs_term(phi: torch.Tensor, phi_counterfactual: torch.Tensor,
+                              mu_next: torch.Tensor, mu_counterfactual: torch.Tensor,
+                              valid: torch.Tensor, product_scale: float = 1.0
+                              ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The counterfactuals as pairs: per valid row, over its K + 1 actions (a, a~_1..a~_K)
+    and the next states they led to (s', s~'_1..s~'_K), with M_jl = phi(s, a_j)^T mu(s'_l)::
+
+        P = -2 mean_{k >= 1} M_kk + mean_{j != l} M_jl^2
+
+    (the matched pair (a, s') is the main loss's positive already). Every counterfactual
+    next state is then a positive for its own action and a negative for the others, so
+    phi^T mu cannot just be pushed down on states off the data: it has to tell the actions
+    apart. ``phi``, ``mu_next``: (B, k); ``phi_counterfactual``, ``mu_counterfactual``:
+    (B, K, k); ``valid``: (B,) bool. Returns (P averaged over the valid rows, metrics)."""
+    phis = torch.cat([phi[:, None], phi_counterfactual], 1)
+    mus = torch.cat([mu_next[:, None], mu_counterfactual], 1)
+    scores = torch.einsum("bjk,blk->bjl", phis, mus).float() * product_scale
+    groups = scores.shape[1]
+    diagonal = scores.diagonal(dim1=1, dim2=2)
+    off_squares = (scores.pow(2).sum((1, 2)) - diagonal.pow(2).sum(1)) / (groups * (groups - 1))
+    per_row = -2.0 * diagonal[:, 1:].mean(1) + off_squares
+    weights = valid.to(per_row.dtype)
+    count = weights.sum().clamp_min(1.0)
+    term = (per_row * weights).sum() / count
+    return term, {"repr/counterfactual_term": term.detach(),
+                  "repr/counterfactual_positive": ((diagonal[:, 1:].mean(1) * weights).sum()
+                                                   / count).detach()}
 
 
 def temporal_neighbours(transitions: Transitions, rows: np.ndarray, window: int
@@ -129,8 +203,10 @@ class OneStepModel(nn.Module):
 
     @torch.no_grad()
     def counterfactuals(self, observations: torch.Tensor, actions: torch.Tensor, count: int,
-                        noise: tuple[float, float], generator: torch.Generator) -> torch.Tensor:
-        """(B, count, obs_dim) predicted next states under :func:`perturb`'s actions."""
+                        noise: tuple[float, float], generator: torch.Generator
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`perturb`'s (B, count, act_dim) actions and the (B, count, obs_dim) next
+        states the model predicts under them."""
         others = perturb(actions, count, noise, generator)
         states = observations[:, None, :].expand(-1, count, -1)
-        return self(states, others)
+        return others, self(states, others)

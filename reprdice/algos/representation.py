@@ -54,22 +54,22 @@ import numpy as np
 import torch
 
 from reprdice.algos.base import ImitationData, adam, seeded, torch_generator
-from reprdice.algos.counterfactuals import (OneStepModel, counterfactual_term,
+from reprdice.algos.counterfactuals import (ExtraNegatives, OneStepModel,
+                                            counterfactual_pairs_term, counterfactual_term,
                                             real_transition_rows, temporal_neighbours)
-from reprdice.config import Config, OptionError, option
+from reprdice.config import option
 from reprdice.data import Normalizer, Transitions, TransitionSampler, counterfactual_table
 from reprdice.evaluation.ranking import HeldOutRankings
 from reprdice.nets import PRECISIONS, DynamicsRepresentation, autocast
 
 NEGATIVE_SOURCES = ("expert", "all")
-COUNTERFACTUAL_SOURCES = ("data", "model")
 EXPERT_NEGATIVES_WITH_AUXILIARY_DATA = (
     "negatives='expert' with auxiliary data: phi^T mu has no bound at auxiliary next states "
     "off the expert states' support; negatives='all' keeps it finite")
 
 
 @dataclass(frozen=True)
-class RepresentationConfig(Config):
+class RepresentationConfig(ExtraNegatives):
     feature_dim: int = option(1024, ge=1, le=65_536)
     """k, the dimension of phi(s,a) and mu(s')."""
     hidden: tuple[int, ...] = option((256, 256), min_items=1, item_ge=1)
@@ -96,35 +96,10 @@ class RepresentationConfig(Config):
     """Random states each held-out transition is ranked against."""
     precision: str = option("float32", choices=PRECISIONS)
     """Matrix products in float32 or bfloat16 (faster on CPUs with AMX and on GPUs)."""
-    temporal_weight: float = option(0.0, ge=0.0)
-    """Weight of temporally near negatives: the same quadratic form at the next states of
-    the rows t-w .. t+w of row t's episode (``temporal_window`` w); 0 leaves them out (the
-    paper's loss). Not in the paper."""
-    temporal_window: int = option(3, ge=1, le=100)
-    """w, the rows either side of a row whose next states are its temporal negatives."""
     signed_phi: bool = False
     """phi(s, a) with a linear head instead of the softplus, features of either sign (mu
     stays non-negative, as ReprValueDICE's log term needs); phi^T mu may then be negative.
     Not in the paper."""
-    counterfactual_weight: float = option(0.0, ge=0.0)
-    """beta: weight of the counterfactual negatives, beta mean_k (phi(s,a)^T mu(s~'_k))^2
-    per row over next states s~'_k that perturbed actions lead to from the row's state; 0
-    leaves them out (the paper's loss). Not in the paper: this product's extension."""
-    counterfactual_source: str = option("data", choices=COUNTERFACTUAL_SOURCES)
-    """Where s~'_k come from: the data's (a simulator's, recorded by collect
-    --counterfactuals K), or a one-step model g(s, a) fitted on the same transitions
-    alongside phi and mu, s~' = g(s, a~) (no simulator needed)."""
-    counterfactual_count: int = option(4, ge=1, le=64)
-    """K, counterfactual actions per row with the model source."""
-    counterfactual_noise: tuple[float, float] = option((0.2, 0.5), item_ge=0.0)
-    """The model source's perturbations a~ = clip(a + sigma 2 eps, -1, 1): sigma uniform in
-    (low, high), as a share of the action box's width."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        low, high = self.counterfactual_noise
-        if low > high:
-            raise OptionError("counterfactual_noise", f"low {low} is above high {high}")
 
 
 def representation_loss(phi: torch.Tensor, mu_next: torch.Tensor,
@@ -213,14 +188,16 @@ class RepresentationLearner:
         index = self.sampler.sample_index()
         batch = self.sampler.take(index)
         counterfactual = None
+        # (next states (B, K, obs_dim), valid (B,), actions (B, K, act_dim)) of the rows.
         if self.model is not None:
-            following = self.model.counterfactuals(
+            others, following = self.model.counterfactuals(
                 batch.observations, batch.actions, self.config.counterfactual_count,
                 self.config.counterfactual_noise, self.counterfactual_generator)
-            counterfactual = following, real_transition_rows(batch.observations, batch.terminals)
+            counterfactual = (following, real_transition_rows(batch.observations, batch.terminals),
+                              others)
         elif self.config.counterfactual_weight > 0:
-            _, following, valid = self.counterfactuals
-            counterfactual = following.index_select(0, index), valid.index_select(0, index)
+            others, following, valid = self.counterfactuals
+            counterfactual = tuple(t.index_select(0, index) for t in (following, valid, others))
         if self.temporal is not None:
             near, valid = (table.index_select(0, index) for table in self.temporal)
             states = self.sampler.table.next_observations.index_select(0, near.reshape(-1))
@@ -244,10 +221,9 @@ class RepresentationLearner:
             parts = [transitions.next_observations]
             if negatives is not None:
                 parts.append(negatives)
-            extra = [(name, states, valid, weight) for name, pair, weight in (
+            extra = [(name, pair[0], pair[1], weight) for name, pair, weight in (
                 ("counterfactual", counterfactual, self.config.counterfactual_weight),
-                ("temporal", temporal, self.config.temporal_weight)) if pair is not None
-                for states, valid in [pair]]
+                ("temporal", temporal, self.config.temporal_weight)) if pair is not None]
             parts += [states.reshape(-1, states.shape[-1]) for _, states, _, _ in extra]
             mu_all = mu_head.unscaled(torch.cat(parts) if len(parts) > 1 else parts[0])
             mu_next, mu_all = mu_all[:len(phi)], mu_all[len(phi):]
@@ -258,9 +234,16 @@ class RepresentationLearner:
                                                 self.config.log_floor, product_scale=scale)
             for name, states, valid, weight in extra:
                 count = states.shape[0] * states.shape[1]
-                term, term_metrics = counterfactual_term(
-                    phi, mu_all[:count].reshape(*states.shape[:2], -1), valid, scale, name)
+                mu_extra = mu_all[:count].reshape(*states.shape[:2], -1)
                 mu_all = mu_all[count:]
+                if name == "counterfactual" and self.config.counterfactual_pairs:
+                    others = counterfactual[2]
+                    repeated = transitions.observations[:, None].expand(-1, others.shape[1], -1)
+                    phi_other = phi_head.unscaled(torch.cat([repeated, others], -1))
+                    term, term_metrics = counterfactual_pairs_term(
+                        phi, phi_other, mu_next, mu_extra, valid, scale)
+                else:
+                    term, term_metrics = counterfactual_term(phi, mu_extra, valid, scale, name)
                 loss = loss + weight * term
                 metrics.update(term_metrics, **{"repr/loss": loss.detach()})
         if self.model is not None:

@@ -353,7 +353,8 @@ def test_counterfactual_term_matches_hand_computation():
     assert term.item() == 0.0
 
 
-def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_path):
+@pytest.mark.parametrize("pairs", [False, True])
+def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_path, pairs):
     from reprdice.experts.collect import collect
 
     expert = collect("hopper", "expert", 1, seed=0)
@@ -361,16 +362,18 @@ def test_counterfactual_negatives_train_and_their_diagnostics_round_trip(tmp_pat
     data = ImitationData("hopper", expert.take_episodes(1), auxiliary)
     config = RepresentationConfig(feature_dim=16, hidden=(32,), batch_size=64, steps=40,
                                   negatives="all", counterfactual_weight=0.1,
-                                  holdout_fraction=0.2)
+                                  counterfactual_pairs=pairs, holdout_fraction=0.2)
     learner = make_learner(data, config, seed=0, device="cpu")
     batch = learner.next_batch()
-    (following, valid), temporal = batch[2]
+    (following, valid, others), temporal = batch[2]
     assert temporal is None
-    assert following.shape == (64, 2, expert.obs_dim + 1)
+    assert following.shape == (64, 2, expert.obs_dim + 1) and others.shape == (64, 2, 3)
     # The expert rows (no counterfactuals) and terminal rows are left out, the rest used.
     assert 0 < valid.sum() < 64 or valid.all()
     metrics = learner.update(batch)
-    assert metrics["repr/counterfactual_term"].item() > 0
+    # Negatives alone: a mean of squares; as pairs, the positives make it negative at first.
+    assert (metrics["repr/counterfactual_term"].item() < 0) == pairs
+    assert ("repr/counterfactual_positive" in metrics) == pairs
     total = metrics["repr/contrastive"] + config.log_reg * metrics["repr/log_term"] \
         + 0.1 * metrics["repr/counterfactual_term"]
     assert metrics["repr/loss"].item() == pytest.approx(total.item(), rel=1e-5)
@@ -485,3 +488,19 @@ def test_signed_phi_and_temporal_negatives_train_and_round_trip(tmp_path):
     assert loaded.nets.signed_phi
     inputs = torch.randn(5, 3), torch.rand(5, 1)
     torch.testing.assert_close(loaded.nets.phi(*inputs), representation.nets.phi(*inputs))
+
+
+def test_counterfactual_pairs_term_matches_hand_computation():
+    from reprdice.algos.counterfactuals import counterfactual_pairs_term
+
+    phi, phi_other = torch.tensor([[1.0, 0.0]]), torch.tensor([[[0.0, 1.0]]])
+    mu_next = torch.tensor([[2.0, 0.0]])
+    # M = [[phi.mu', phi.mu~'], [phi~.mu', phi~.mu~']] = [[2, 1], [0, 3]]: the counterfactual
+    # positive 3, the off-diagonal squares (1 + 0) / 2.
+    term, metrics = counterfactual_pairs_term(phi, phi_other, mu_next,
+                                              torch.tensor([[[1.0, 3.0]]]), torch.tensor([True]))
+    assert term.item() == pytest.approx(-2 * 3 + 0.5)
+    assert metrics["repr/counterfactual_positive"].item() == pytest.approx(3.0)
+    term, _ = counterfactual_pairs_term(phi, phi_other, mu_next, torch.tensor([[[1.0, 3.0]]]),
+                                        torch.tensor([False]))
+    assert term.item() == 0.0
