@@ -135,15 +135,21 @@ def expert_episodes(task: str, override: int | None = None) -> int:
     return override or EXPERT_EPISODES.get(task, 1)
 
 
-def medium_subset(task: str, root: Path, medium_dataset: str | None, experts: int) -> str:
-    """The first 40x-``experts`` medium episodes as a dataset file of their own (made once)."""
+def medium_subset(task: str, root: Path, medium_dataset: str | None, experts: int,
+                  counterfactuals: int = 0) -> str:
+    """The first 40x-``experts`` medium episodes as a dataset file of their own (made once),
+    with ``counterfactuals`` K counterfactual next states per step when K > 0 (the same
+    episodes: recording them changes none)."""
     from reprdice.data import load_dataset, save_dataset
     from reprdice.experts.collect import ensure_dataset
 
     count = MEDIUM_FACTOR * experts
-    path = root / "data" / task / f"medium_{count}ep.npz"
+    variant = f"_cf{counterfactuals}" if counterfactuals else ""
+    path = root / "data" / task / f"medium_{count}ep{variant}.npz"
     if not path.exists():
-        source = load_dataset(medium_dataset or str(ensure_dataset(task, "medium")))
+        source = load_dataset(medium_dataset or str(ensure_dataset(
+            task, "medium", episodes=count if counterfactuals else None,
+            counterfactuals=counterfactuals)))
         if source.num_episodes < count:
             raise ValueError(f"experiment 2 on {task} needs {count} medium episodes "
                              f"({MEDIUM_FACTOR} per demonstration), the medium data has "
@@ -190,7 +196,7 @@ def plan(args: argparse.Namespace, root: Path) -> list[Job]:
             ensure_dataset(task, "expert")  # here, not raced by parallel workers
         experts = expert_episodes(task, args.expert_episodes)
         check_expert_count(task, experts, args.expert_dataset)
-        medium = (medium_subset(task, root, args.medium_dataset, experts)
+        medium = (medium_subset(task, root, args.medium_dataset, experts, args.counterfactuals)
                   if "2" in args.experiments else None)
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             for experiment, algo, uses_medium, setting in GRID:
@@ -614,6 +620,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="expert data instead of the shipped one (one task only)")
     parser.add_argument("--medium-dataset", default=None,
                         help="medium data instead of the shipped one (one task only)")
+    parser.add_argument("--counterfactuals", type=int, default=0, metavar="K",
+                        help="collect experiment 2's medium data with K counterfactual next "
+                             "states per step, for --set representation.counterfactual_weight "
+                             "(needs --out)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="ALGO.FIELD=VALUE",
                         help="override a field of one algorithm's config in every run of the "
@@ -642,6 +652,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.expert_episodes is not None and (args.expert_episodes < 1 or args.out is None):
         parser.error("--expert-episodes needs a count of at least 1 and --out: a grid on "
                      "other demonstrations lives apart from the default one")
+    if args.counterfactuals and (args.counterfactuals < 0 or args.out is None):
+        parser.error("--counterfactuals needs a positive K and --out: a grid on other data "
+                     "lives apart from the default one")
     if (args.expert_dataset or args.medium_dataset) and len(args.tasks) != 1:
         parser.error("--expert-dataset / --medium-dataset need exactly one --tasks")
     budget = with_representation_overrides(BUDGETS[args.budget], args.overrides)
