@@ -778,3 +778,28 @@ def test_f_on_the_state_alone_leaves_the_action_preference_to_phi_omega():
     assert gradient[:, :learner.obs_dim].abs().sum() > 0
     metrics = learner.update(learner.next_batch())
     assert torch.isfinite(metrics["reprvaluedice/dual_loss"])
+
+
+def test_reprvaluedice_on_a_signed_phi_penalises_the_features_like_autograd():
+    torch.manual_seed(0)
+    nets = DynamicsRepresentation(12, 3, 8, (16,), signed_phi=True)
+    for p in nets.parameters():
+        p.requires_grad_(False)
+    representation = Representation(nets, Normalizer.identity(12), RepresentationConfig(
+        feature_dim=8, signed_phi=True))
+    config = ReprValueDICEConfig(actor_hidden=(16, 16), f_hidden=(16, 16), batch_size=32)
+    learner = ReprValueDICE(config, tiny_data(auxiliary=False), representation, seed=0,
+                            device=torch.device("cpu"))
+    with torch.no_grad():
+        learner.omega.copy_(torch.randn(8))
+    points = torch.randn(5, 15, requires_grad=True)
+    (reference,) = torch.autograd.grad(learner.feature_values(points[:, :12], points[:, 12:]).sum(),
+                                       points)
+    from reprdice.algos.dice import relu_mlp_input_gradient
+    phi_head = learner.features.phi_net
+    fast = relu_mlp_input_gradient(phi_head.body, points.detach(),
+                                   lambda z: phi_head.head_gradient(z, learner.omega * phi_head.scale))
+    torch.testing.assert_close(fast, reference)
+    for _ in range(2):
+        metrics = learner.update(learner.next_batch())
+    assert torch.isfinite(metrics["reprvaluedice/dual_loss"])
