@@ -122,10 +122,16 @@ def stale_representation(directory: Path, wanted: "RepresentationConfig") -> lis
     ``wanted`` (empty when it matches or is not finished)."""
     from dataclasses import asdict
 
+    from reprdice.algos.representation import RepresentationConfig
+    from reprdice.config import from_dict
+
     meta = Path(directory) / "representation.json"
     if not meta.exists():
         return []
-    saved = json.loads(meta.read_text())["config"]
+    # Read through the config, so that a field added since, absent from the file, takes
+    # its default (which is what the representation was trained with).
+    saved = json.loads(json.dumps(asdict(from_dict(RepresentationConfig,
+                                                   json.loads(meta.read_text())["config"]))))
     current = json.loads(json.dumps(asdict(wanted)))
     return sorted(name for name, value in current.items() if saved.get(name, object()) != value)
 

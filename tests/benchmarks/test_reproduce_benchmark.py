@@ -257,6 +257,8 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
     fresh = tmp_path / "representations" / "hopper" / "expert" / "seed0"
     fresh.mkdir(parents=True)
     expert_saved = json.loads(json.dumps(asdict(reproduce.representation_config(budget, "expert"))))
+    # Saved before a field was added: the field's default is what it was trained with.
+    del expert_saved["counterfactual_weight"]
     (fresh / "representation.json").write_text(json.dumps({"config": expert_saved}))
     assert reproduce.stale_representations(tmp_path, budget) == {str(old): ["negatives"]}
 
