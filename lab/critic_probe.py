@@ -101,6 +101,21 @@ def probe_rows(learner, rows: list[int]) -> list[RowProbe]:
     return probes
 
 
+def summary_text(probes: list[RowProbe], step: int) -> str:
+    """Over all probed rows: how often the critic prefers the expert's action to the
+    policy's (gap > 0), the mean gap, and for ReprValueDICE the part phi^T omega carries
+    (its mean gap, and how often it alone prefers the expert's action)."""
+    gaps = torch.tensor([p.gap for p in probes])
+    text = (f"step {step}: {len(probes)} rows; critic prefers the expert's action on "
+            f"{(gaps > 0).float().mean():.2f} of them, mean gap {gaps.mean():.4f}")
+    if probes and probes[0].feature_gap is not None:
+        features = torch.tensor([p.feature_gap for p in probes])
+        text += (f"; phi^T omega: mean gap {features.mean():.4f} "
+                 f"({features.mean() / gaps.mean():.2f} of the critic's), prefers the expert's "
+                 f"action on {(features > 0).float().mean():.2f}")
+    return text
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", required=True)
@@ -116,6 +131,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "algos representation)")
     parser.add_argument("--rows", type=int, nargs="+", default=[0, 5, 500],
                         help="demonstration rows to probe (0: the first state)")
+    parser.add_argument("--checkpoint", default=None, metavar="FILE",
+                        help="probe the critic of a run's checkpoint.pt (the run's --set and "
+                             "--representation must be given) instead of training one; prints "
+                             "the rows' summary once")
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
@@ -156,6 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     if len(rows) < len(args.rows):
         print(f"critic_probe: rows beyond the demonstration's {len(learner.expert)} dropped",
               file=sys.stderr)
+    if args.checkpoint is not None:
+        state = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
+        learner.load_state_dict(state["learner"])
+        print(summary_text(probe_rows(learner, list(range(len(learner.expert))))
+                           , int(state["step"])))
+        return 0
     settings = [*args.overrides, *(f"representation.{t}" for t in args.set_representation)]
     print(f"{ALGOS[args.algo]} on {args.task}, one demonstration, "
           f"{' '.join(settings) or 'defaults'}")

@@ -240,3 +240,15 @@ def test_representation_actions_tables_each_setting_per_source(tmp_path, hopper_
     assert all(0.0 <= float(v) <= 1.0 for v in auxiliary[3:9])  # (c), (a) x4, (b)
     assert rows[("cf", "expert")][8] == "-"  # expert rows have no counterfactuals
     assert probe.main(["--setting", "=x"]) == 2
+
+
+def test_critic_probe_summary_says_how_much_of_the_gap_phi_omega_carries():
+    probe = _load_probe("critic_probe")
+    rows = [probe.RowProbe(0, 0.1, 1.0, 0.5, 0.2, 1.0, 0.05),
+            probe.RowProbe(1, 0.1, 1.0, 0.5, -0.1, 1.0, -0.02),
+            probe.RowProbe(2, 0.1, 1.0, 0.5, 0.2, 1.0, 0.0)]
+    text = probe.summary_text(rows, step=5000)
+    # Gaps 0.2, -0.1, 0.2 (mean 0.1); phi^T omega's 0.05, -0.02, 0 (mean 0.01, a tenth).
+    assert text == ("step 5000: 3 rows; critic prefers the expert's action on 0.67 of them, "
+                    "mean gap 0.1000; phi^T omega: mean gap 0.0100 (0.10 of the critic's), "
+                    "prefers the expert's action on 0.33")
