@@ -11,7 +11,11 @@ Measures, each beside a plain-SQLite baseline (WAL, one narrow row per point):
     the store and end to end over HTTP;
   * GET /api/jobs latency under 50 concurrent keep-alive clients on loopback (bounded
     request count), p50/p99 and non-2xx count;
-  * bytes per stored point.
+  * bytes per stored point;
+  * the runs table's search over 10,000 runs (``--search-runs``): the filter
+    ``algo = bc and score > 50``, a sort by a config field and by the late score, each
+    against the unfiltered first page measured in the same run, server-side (the app in
+    this process, no sockets; ``--search-only`` runs this case alone).
 Everything runs on 127.0.0.1 in a temporary directory and stops by itself. With ``--db`` the
 store (and the server) use that database instead of the embedded SQLite, which must be
 empty: a PostgreSQL database made for the run. The baseline stays raw SQLite.
@@ -247,6 +251,104 @@ def start_server(runs_dir: Path, url: str) -> tuple[subprocess.Popen, int]:
     raise RuntimeError("server did not start")
 
 
+# ------------------------------------------------------------------ runs-table search
+SEARCH_ALGOS = ("bc", "valuedice", "reprdice", "demodice")
+SEARCH_TARGET_MS = 100.0
+"""What the filtered runs page may take server-side."""
+
+
+def make_search_runs(url: str, count: int, curve_points: int) -> None:
+    """``count`` finished imitation runs: algorithms in turn, a normalised score spread
+    over 0-100, BC's learning rate varied, and an evaluation curve of ``curve_points``."""
+    from app.storage.engine import make_engine, make_session_factory, migrate
+    from app.storage.metric_store import MetricWriter
+    from app.storage.models import Job
+
+    engine = make_engine(url)
+    migrate(engine)
+    rng = np.random.default_rng(0)
+    scores = rng.uniform(0, 100, count)
+    with make_session_factory(engine)() as session:
+        jobs = []
+        for i in range(count):
+            algo = SEARCH_ALGOS[i % len(SEARCH_ALGOS)]
+            algo_config = {"lr": float(10 ** rng.uniform(-5, -2))} if algo == "bc" else {}
+            jobs.append(Job(
+                kind="imitate", status="succeeded", name=f"{algo} hopper seed {i % 10}",
+                tags=["bench"], algo=algo, task="hopper", seed=i % 10,
+                dataset="hopper/expert (shipped)", run_dir=f"/tmp/bench/{i}", attempts=1,
+                cancel_requested=False, executor="local", total_steps=100_000,
+                progress_step=100_000,
+                config={"algo": algo, "task": "hopper", "seed": i % 10, "steps": 100_000,
+                        "eval_every": 10_000, "algo_config": algo_config},
+                result={"return_mean": 30.0 * scores[i], "normalized_score": float(scores[i])}))
+        session.add_all(jobs)
+        session.commit()
+        ids = [job.id for job in jobs]
+    for job_id, score in zip(ids, scores, strict=True):
+        curve = [(10_000 * (k + 1), float(score) * (k + 1) / curve_points)
+                 for k in range(curve_points)]
+        MetricWriter(engine, job_id).write({"eval/normalized_score": curve})
+    engine.dispose()
+
+
+def search_case(runs: int, curve_points: int = 10,
+                repeats: int = 5) -> list[tuple[str, str, str, str]]:
+    """Rows of the runs-table search case: each query's median server-side time (ms)
+    beside the unfiltered first page's, measured with the same app in this run."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+
+    with tempfile.TemporaryDirectory(prefix="reprdice-search-") as tmp:
+        runs_dir = Path(tmp) / "runs"
+        runs_dir.mkdir()
+        url = f"sqlite:///{runs_dir / 'reprdice.db'}"
+        started = time.perf_counter()
+        make_search_runs(url, runs, curve_points)
+        print(f"search case: {runs:,} runs written in {time.perf_counter() - started:.0f} s",
+              flush=True)
+        settings = Settings(runs_dir=runs_dir, database_url=url, viewer_enabled=False,
+                            tokens=[f"bench:{TOKEN}"], allowed_hosts=["testserver"])
+        with TestClient(create_app(settings),
+                        headers={"Authorization": f"Bearer {TOKEN}"}) as client:
+            def timed(params: dict[str, str]) -> tuple[float, int]:
+                answers: list[dict] = []
+
+                def call() -> None:
+                    response = client.get("/api/jobs/search", params=params)
+                    assert response.status_code == 200, response.text
+                    answers.append(response.json())
+
+                return time_best(call, repeats), answers[-1]["total"]
+
+            baseline, total = timed({"limit": "100"})
+            assert total == runs, (total, runs)
+            rows = [(f"first page of {runs:,} runs, unfiltered (ms)", f"{baseline * 1e3:.1f}",
+                     f"{baseline * 1e3:.1f}", "1.00")]
+            for label, params in (
+                    ("filter algo = bc and score > 50", {"where": "algo = bc and score > 50"}),
+                    ("the same, sorted by -algo_config.lr",
+                     {"where": "algo = bc and score > 50", "sort": "-algo_config.lr"}),
+                    ("the same, sorted by -score_late (curves)",
+                     {"where": "algo = bc and score > 50", "sort": "-score_late"}),
+                    ("all runs sorted by -score_late (curves)", {"sort": "-score_late"})):
+                elapsed, matched = timed({"limit": "100", **params})
+                rows.append((f"{label}: {matched:,} match (ms)", f"{elapsed * 1e3:.1f}",
+                             f"{baseline * 1e3:.1f}", f"{elapsed / baseline:.2f}"))
+    return rows
+
+
+def print_table(title: str, rows: list[tuple[str, str, str, str]], base_name: str) -> None:
+    width = max(len(r[0]) for r in rows)
+    print(f"\n{title}")
+    print(f"\n{'measure':{width}s}  {'reprdice':>12s}  {base_name:>12s}  {'ratio':>7s}")
+    print("-" * (width + 37))
+    for name, ours, base, ratio in rows:
+        print(f"{name:{width}s}  {ours:>12s}  {base:>12s}  {ratio:>7s}")
+
+
 # ------------------------------------------------------------------ main
 def dbstat_bytes(path: Path, table_prefix: str) -> int:
     connection = sqlite3.connect(path)
@@ -296,7 +398,16 @@ def main() -> None:
     parser.add_argument("--db", default=None, metavar="URL",
                         help="an empty database for the store and the server (e.g. PostgreSQL); "
                              "default: SQLite in the temporary directory")
+    parser.add_argument("--search-runs", type=int, default=10_000,
+                        help="runs in the runs-table search case (default 10000; 0 skips it)")
+    parser.add_argument("--search-only", action="store_true",
+                        help="run only the runs-table search case")
     options = parser.parse_args()
+    if options.search_only:
+        search_rows = search_case(options.search_runs)
+        print_table(f"runs-table search on SQLite, server-side (target: the filter within "
+                    f"{SEARCH_TARGET_MS:.0f} ms)", search_rows, "first page")
+        return
     if options.db:
         check_empty(options.db)
     steps = 4_000 if options.quick else 40_000
@@ -387,15 +498,14 @@ def main() -> None:
                          f"{base_q * 1e3:.2f}", f"{ours_q / base_q:.2f}"))
         rows.append((f"GET /api/jobs non-2xx of {len(latencies)}", str(len(failures)), "-", "-"))
 
-    width = max(len(r[0]) for r in rows)
     dialect = url.split(":", 1)[0].split("+", 1)[0]
-    print(f"\nstore: reprdice on {dialect}")
-    print(f"\n{'measure':{width}s}  {'reprdice':>12s}  {'raw SQLite':>12s}  {'ratio':>7s}")
-    print("-" * (width + 37))
-    for name, ours, base, ratio in rows:
-        print(f"{name:{width}s}  {ours:>12s}  {base:>12s}  {ratio:>7s}")
+    print_table(f"store: reprdice on {dialect}", rows, "raw SQLite")
     print("\nraw SQLite: one row per point (run, key, step, value) with an index, WAL, the same "
           "batches; the jobs-list baseline is the bare query from threads (no HTTP, no JSON).")
+    if options.search_runs:
+        search_rows = search_case(options.search_runs if not options.quick else 1000)
+        print_table(f"runs-table search on SQLite, server-side (target: the filter within "
+                    f"{SEARCH_TARGET_MS:.0f} ms)", search_rows, "first page")
 
 
 if __name__ == "__main__":

@@ -149,20 +149,66 @@ function orderKeys(keys) {
 }
 
 const PLOT_CONFIG = { responsive: true, displaylogo: false };
-function plotLayout(title, xTitle) {
-  return { title: { text: title, font: { size: 13 } }, uirevision: "keep",
-           margin: { l: 55, r: 12, t: 34, b: 42 }, xaxis: { title: { text: xTitle } },
+
+// The charts' colours, read from the page's theme (style.css's variables), so a chart
+// follows the system's light or dark scheme as the page does. Flat plotly attribute
+// names, as Plotly.relayout takes them.
+function plotTheme() {
+  const css = getComputedStyle(document.documentElement);
+  const v = (name) => css.getPropertyValue(name).trim();
+  const theme = { paper_bgcolor: v("--panel"), plot_bgcolor: v("--panel"), "font.color": v("--ink"),
+                  "modebar.bgcolor": "rgba(0,0,0,0)", "modebar.color": v("--muted"), "modebar.activecolor": v("--ink") };
+  for (const axis of ["xaxis", "yaxis"])
+    Object.assign(theme, { [`${axis}.gridcolor`]: v("--grid"), [`${axis}.zerolinecolor`]: v("--line"),
+                           [`${axis}.linecolor`]: v("--line") });
+  return theme;
+}
+
+// The flat names as the nested layout object Plotly.react takes.
+function nested(flat) {
+  const out = {};
+  for (const [path, value] of Object.entries(flat)) {
+    const parts = path.split(".");
+    let node = out;
+    for (const part of parts.slice(0, -1)) node = node[part] ||= {};
+    node[parts[parts.length - 1]] = value;
+  }
+  return out;
+}
+
+function plotLayout(title, xTitle, yTitle) {
+  const theme = nested(plotTheme());
+  return { ...theme, title: { text: title, font: { size: 13 } }, uirevision: "keep",
+           margin: { l: 55, r: 12, t: 34, b: 42 },
+           xaxis: { ...theme.xaxis, title: { text: xTitle } },
+           yaxis: { ...theme.yaxis, ...(yTitle ? { title: { text: yTitle } } : {}) },
            legend: { orientation: "h", y: -0.25, font: { size: 11 } }, hovermode: "x unified" };
 }
 
-// Time left of a running job at its measured rate (steps done since it started).
+// When the system switches between light and dark, the charts already drawn follow.
+matchMedia("(prefers-color-scheme: dark)").addEventListener("change", () => {
+  if (typeof Plotly === "undefined") return;
+  const theme = plotTheme();
+  document.querySelectorAll(".js-plotly-plot").forEach((div) => Plotly.relayout(div, theme));
+});
+
+function fmtSeconds(seconds) {
+  return seconds < 60 ? `${seconds.toFixed(0)} s` : seconds < 3600 ? `${(seconds / 60).toFixed(1)} min`
+    : `${(seconds / 3600).toFixed(1)} h`;
+}
+
+// Time left of a running job: the server's estimate at its measured rate (eta_s, steps
+// done over the time since it started). A record that carries none (a sweep's cell) gets
+// the same rate worked out here.
 function eta(job) {
-  if (job.status !== "running" || !job.started_at || !job.total_steps || !job.progress_step) return "";
-  const parse = (s) => new Date(s.endsWith("Z") || s.includes("+") ? s : s + "Z");
-  const elapsed = (new Date() - parse(job.started_at)) / 1000;
-  const left = elapsed / job.progress_step * Math.max(0, job.total_steps - job.progress_step);
-  if (!isFinite(left) || elapsed <= 0) return "";
-  return left < 60 ? `${left.toFixed(0)} s left` : left < 3600 ? `${(left / 60).toFixed(1)} min left` : `${(left / 3600).toFixed(1)} h left`;
+  let left = job.eta_s;
+  if (left === undefined) {
+    if (job.status !== "running" || !job.started_at || !job.total_steps || !job.progress_step) return "";
+    const parse = (s) => new Date(s.endsWith("Z") || s.includes("+") ? s : s + "Z");
+    const elapsed = (new Date() - parse(job.started_at)) / 1000;
+    left = elapsed > 0 ? elapsed / job.progress_step * Math.max(0, job.total_steps - job.progress_step) : null;
+  }
+  return left === null || !isFinite(left) ? "" : `${fmtSeconds(left)} left`;
 }
 
 // Notes as markdown-lite: the text is escaped first, then headings, bold, italics, code

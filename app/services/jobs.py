@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import ColumnElement, Text, cast, func, or_, select
+from sqlalchemy import ColumnElement, Select, Text, cast, func, or_, select
 from sqlalchemy.orm import Session
 
 from app.jobs.kinds import ConfigError, outputs_of, table_columns, validate_config
@@ -89,10 +90,37 @@ def list_jobs(session: Session, *, status: str | None = None, kind: str | None =
               parent_id: int | None = None, sort: str = "-id",
               limit: int = 100, offset: int = 0, archived: bool | None = None,
               sweep_id: int | None = None,
-              conditions: Sequence[ColumnElement[bool]] = ()) -> tuple[list[Job], int]:
+              conditions: Sequence[ColumnElement[bool]] = (),
+              order: ColumnElement[Any] | None = None) -> tuple[list[Job], int]:
     """A page of jobs and how many match. ``archived``: only archived (True) or only
-    unarchived (False) jobs, None both; ``conditions``: further filters (a parsed query)."""
-    query = select(Job).where(*conditions)
+    unarchived (False) jobs, None both; ``conditions``: further filters (a parsed query);
+    ``order``: what to sort by instead of ``sort``'s column (a config field), in ``sort``'s
+    direction, runs without a value last."""
+    query = filtered_jobs(status=status, kind=kind, algo=algo, task=task, tag=tag, q=q,
+                          ids=ids, parent_id=parent_id, archived=archived, sweep_id=sweep_id,
+                          conditions=conditions)
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    descending = sort.startswith("-")
+    if order is not None:
+        first = (order.desc() if descending else order.asc()).nulls_last()
+    else:
+        column = SORTABLE.get(sort.lstrip("-"), Job.id)
+        first = column.desc() if descending else column.asc()
+    query = query.order_by(first, Job.id.desc())
+    return list(session.scalars(query.limit(limit).offset(offset))), total
+
+
+def filtered_jobs(*, status: str | None = None, kind: str | None = None,
+                  algo: str | None = None, task: str | None = None, tag: str | None = None,
+                  q: str | None = None, ids: list[int] | None = None,
+                  parent_id: int | None = None, archived: bool | None = None,
+                  sweep_id: int | None = None,
+                  conditions: Sequence[ColumnElement[bool]] = (),
+                  columns: Sequence[Any] = (Job,)) -> Select[Any]:
+    """The query of ``columns`` of the jobs the runs table's filters match (see
+    :func:`list_jobs`), unordered: the page's query, and the ids a sort done outside SQL
+    (by a score curve's summary) orders."""
+    query = select(*columns).where(*conditions)
     if archived is not None:
         query = query.where(Job.archived.is_(archived))
     if sweep_id is not None:
@@ -117,11 +145,22 @@ def list_jobs(session: Session, *, status: str | None = None, kind: str | None =
         # Tags are a JSON list; matching the quoted tag inside its text works on SQLite
         # and PostgreSQL alike and needs no extra table.
         query = query.where(cast(Job.tags, Text).like(f'%"{tag}"%'))
-    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
-    descending = sort.startswith("-")
-    column = SORTABLE.get(sort.lstrip("-"), Job.id)
-    query = query.order_by(column.desc() if descending else column.asc(), Job.id.desc())
-    return list(session.scalars(query.limit(limit).offset(offset))), total
+    return query
+
+
+def eta_seconds(job: Job, now: datetime | None = None) -> float | None:
+    """Seconds a running job has left at its measured rate: the steps it has done over the
+    wall time since it started, applied to the steps left. None when it is not running or
+    has no step count or progress yet. The rate counts the start-up (imports, data) too, so
+    an early estimate errs long and converges as the run goes."""
+    if (job.status != JobStatus.RUNNING or job.started_at is None or not job.total_steps
+            or not job.progress_step):
+        return None
+    started = job.started_at if job.started_at.tzinfo else job.started_at.replace(tzinfo=UTC)
+    elapsed = ((now or datetime.now(UTC)) - started).total_seconds()
+    if elapsed <= 0:
+        return None
+    return elapsed / job.progress_step * max(0, job.total_steps - job.progress_step)
 
 
 def set_tags(session: Session, job_id: int, tags: list[str]) -> Job:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Mapping, Sequence
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
@@ -27,6 +28,39 @@ TOO_MANY = {429: {"model": ErrorOut, "description": "over the submission rate or
                                                    "limits; Retry-After says when to retry"}}
 # The list shows the start of an error; the job's own page shows all of it.
 LIST_ERROR_CHARS = 1000
+
+
+class RunOut(JobOut):
+    """A job as the runs table and the run page show it: its record, and what is derived
+    from it at the time of the answer."""
+
+    eta_s: float | None = Field(default=None, description="seconds a running job has left "
+                                "at its rate so far (steps done over the time since it "
+                                "started); null when not running or without progress")
+    columns: dict[str, Any] = Field(default_factory=dict, description="the values of the "
+                                    "columns asked for (config fields, with their defaults "
+                                    "where unset; score_end, score_late)")
+
+
+class RunList(JobList):
+    items: list[RunOut]
+
+
+def run_out(job: jobs.Job, *, columns: Mapping[str, Any] | None = None,
+            error_chars: int | None = None) -> RunOut:
+    """A job's :class:`RunOut`, its error cut to ``error_chars`` (the lists')."""
+    out = RunOut.model_validate(job)
+    out.eta_s = jobs.eta_seconds(job)
+    out.columns = dict(columns or {})
+    if error_chars is not None and out.error is not None:
+        out.error = out.error[:error_chars]
+    return out
+
+
+def run_list(items: Sequence[jobs.Job], total: int,
+             columns: Mapping[int, Mapping[str, Any]] | None = None) -> RunList:
+    return RunList(items=[run_out(job, columns=(columns or {}).get(job.id),
+                                  error_chars=LIST_ERROR_CHARS) for job in items], total=total)
 
 
 def _job_or_404(session, job_id: int):
@@ -58,7 +92,7 @@ def submit_job(body: JobCreate, request: Request, session: SessionDep, settings:
     return JobCreated(id=job.id)
 
 
-@router.get("", response_model=JobList)
+@router.get("", response_model=RunList)
 async def list_jobs(request: Request,
                     ids: Annotated[list[JobIdItem], Query(default_factory=list,
                                                           max_length=1000)],
@@ -74,18 +108,15 @@ async def list_jobs(request: Request,
                     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> Response:
     # Every open dashboard polls this list; answers are served from a cache that the jobs
     # table's changes invalidate (see app.services.cache), as bytes already validated
-    # against JobList.
+    # against RunList. A running job's eta_s is as of the answer's making: each progress
+    # step the job reports changes its row, and with it the answer.
     def build() -> bytes:
         with request.app.state.sessions() as session:
             items, total = jobs.list_jobs(session, status=status, kind=kind, algo=algo,
                                           task=task, tag=tag, q=q, ids=ids,
                                           parent_id=parent_id, sort=sort, limit=limit,
                                           offset=offset)
-            listed = [JobOut.model_validate(j) for j in items]
-            for job in listed:
-                if job.error is not None:
-                    job.error = job.error[:LIST_ERROR_CHARS]
-            return JobList(items=listed, total=total).model_dump_json().encode()
+            return run_list(items, total).model_dump_json().encode()
 
     cache = request.app.state.job_list_cache
     key = str(request.url.query)
@@ -96,9 +127,9 @@ async def list_jobs(request: Request,
     return Response(body, media_type="application/json")
 
 
-@router.get("/{job_id:int}", response_model=JobOut, responses=NOT_FOUND)
-def get_job(job_id: JobIdPath, session: SessionDep) -> JobOut:
-    return JobOut.model_validate(_job_or_404(session, job_id))
+@router.get("/{job_id:int}", response_model=RunOut, responses=NOT_FOUND)
+def get_job(job_id: JobIdPath, session: SessionDep) -> RunOut:
+    return run_out(_job_or_404(session, job_id))
 
 
 @router.post("/{job_id:int}/cancel", response_model=JobOut, responses=NOT_FOUND)

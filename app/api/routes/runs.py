@@ -8,9 +8,10 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Path, Query
 from fastapi.exceptions import RequestValidationError
 
-from app.api.deps import JobListCacheDep, SessionDep, SettingsDep, WriterDep
+from app.api.deps import EngineDep, JobListCacheDep, SessionDep, SettingsDep, WriterDep
+from app.api.routes.jobs import RunList, run_list
 from app.api.schemas import (BAD_BODY, MAX_ID, NO_NUL, BulkAction, BulkOut, ErrorOut,
-                             JobList, JobOut, RunUpdate)
+                             JobOut, RunUpdate)
 from app.services import jobs, runs, submissions
 
 router = APIRouter(prefix="/api/jobs", tags=["runs"])
@@ -18,11 +19,10 @@ router = APIRouter(prefix="/api/jobs", tags=["runs"])
 JobIdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 Word = Annotated[str | None, Query(max_length=200, pattern=NO_NUL)]
 NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
-LIST_ERROR_CHARS = 1000
 
 
-@router.get("/search", response_model=JobList)
-def search_runs(session: SessionDep,
+@router.get("/search", response_model=RunList)
+def search_runs(session: SessionDep, engine: EngineDep,
                 where: Annotated[str, Query(max_length=runs.MAX_QUERY, pattern=NO_NUL,
                                             description="e.g. algo = bc and score > 50")] = "",
                 archived: Annotated[bool | None, Query(
@@ -31,24 +31,35 @@ def search_runs(session: SessionDep,
                 all: Annotated[bool, Query(description="archived and unarchived")] = False,
                 status: Word = None, kind: Word = None, tag: Word = None, q: Word = None,
                 sweep_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
-                sort: Annotated[str, Query(max_length=64, pattern=NO_NUL,
-                                           description="column or score, '-' for "
+                sort: Annotated[str, Query(max_length=200, pattern=NO_NUL,
+                                           description="a column, score, a config field "
+                                                       "(algo_config.actor_lr), score_end "
+                                                       "or score_late; '-' for "
                                                        "descending")] = "-id",
+                columns: Annotated[str, Query(max_length=2000, pattern=NO_NUL,
+                                              description="comma-separated config fields "
+                                                          "and score summaries whose values "
+                                                          "each run's columns holds")] = "",
                 limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> JobList:
+                offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> RunList:
+    chosen = [name.strip() for name in columns.split(",") if name.strip()]
+    for name in chosen:
+        try:
+            runs.resolve_column(name)
+        except runs.QueryError as error:
+            raise RequestValidationError([{"loc": ["query", "columns"], "msg": str(error),
+                                           "type": "value_error"}]) from None
     try:
         items, total = runs.search_runs(session, query=where, archived=None if all else archived,
                                         status=status, kind=kind, tag=tag, q=q,
                                         sweep_id=sweep_id, sort=sort, limit=limit,
                                         offset=offset)
     except runs.QueryError as error:
-        raise RequestValidationError([{"loc": ["query", "where"], "msg": str(error),
+        field = "sort" if isinstance(error, runs.SortError) else "where"
+        raise RequestValidationError([{"loc": ["query", field], "msg": str(error),
                                        "type": "value_error"}]) from None
-    listed = [JobOut.model_validate(job) for job in items]
-    for job in listed:
-        if job.error is not None:
-            job.error = job.error[:LIST_ERROR_CHARS]
-    return JobList(items=listed, total=total)
+    values = runs.column_values(engine, items, chosen) if chosen else None
+    return run_list(items, total, values)
 
 
 # Ids are ``:int`` in every route's path, so /api/jobs/bulk and /search never match a job's
