@@ -127,6 +127,14 @@ TINY_BC = {"algo": "bc", "task": "hopper", "steps": 200, "log_every": 50,
            "checkpoint_every": 100, "eval_every": 0, "eval_episodes": 2}
 
 
+def submit_tiny_bc(client, **config) -> int:
+    """Submit :data:`TINY_BC` (with ``config``'s changes) through ``client``; its job id."""
+    response = client.post("/api/jobs", json={"kind": "imitate",
+                                              "config": {**TINY_BC, **config}})
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
 def job_of(client, job_id: int) -> dict:
     """GET /api/jobs/ID through a test client, which must answer 200."""
     response = client.get(f"/api/jobs/{job_id}")

@@ -42,13 +42,18 @@ class Dashboard:
 
     def call(self, path: str, body: dict | None = None) -> dict:
         """The API the way a script calls it: the token as a bearer header."""
-        request = urllib.request.Request(
-            f"{self.url}{path}", method="GET" if body is None else "POST",
-            headers={"Content-Type": "application/json",
-                     "Authorization": f"Bearer {self.token}"},
-            data=None if body is None else json.dumps(body).encode())
-        with urllib.request.urlopen(request, timeout=10) as response:
-            return json.load(response)
+        return api_call(self.url, self.token, path, body)
+
+
+def api_call(url: str, token: str, path: str, body: dict | None = None) -> dict:
+    """GET ``url + path`` (POST ``body`` as JSON) with ``token`` as a bearer header; the
+    JSON answer."""
+    request = urllib.request.Request(
+        f"{url}{path}", method="GET" if body is None else "POST",
+        headers={"Content-Type": "application/json", "Authorization": f"Bearer {token}"},
+        data=None if body is None else json.dumps(body).encode())
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.load(response)
 
 
 def serve_dashboard(tmp_path: Path, extra_args: Sequence[str] = ()) -> Iterator[Dashboard]:

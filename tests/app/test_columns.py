@@ -8,7 +8,7 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 
-from conftest import TINY_BC, HeldExecutor, authenticated_client, server_settings
+from conftest import HeldExecutor, authenticated_client, server_settings, submit_tiny_bc
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -25,11 +25,6 @@ def held(request, tmp_path, tmp_path_factory):
         yield client
 
 
-def _submit(client, **config) -> int:
-    response = client.post("/api/jobs", json={"kind": "imitate",
-                                              "config": {**TINY_BC, **config}})
-    assert response.status_code == 201, response.text
-    return response.json()["id"]
 
 
 def _set(client, job_id: int, **values) -> None:
@@ -74,7 +69,7 @@ def test_time_left_at_the_measured_rate_with_a_fixed_clock():
 
 
 def test_the_lists_and_the_run_carry_the_time_left(held):
-    running, waiting = _submit(held), _submit(held, seed=1)
+    running, waiting = submit_tiny_bc(held), submit_tiny_bc(held, seed=1)
     _set(held, running, status="running", progress_step=50, total_steps=200,
          started_at=datetime.now(UTC) - timedelta(seconds=100))
     _set(held, waiting, status="queued", started_at=None)
@@ -87,10 +82,10 @@ def test_the_lists_and_the_run_carry_the_time_left(held):
 
 
 def test_sort_and_show_a_config_field_with_its_defaults(held):
-    slow = _submit(held, algo_config={"lr": 1e-5})
-    fast = _submit(held, algo_config={"lr": 1e-2, "hidden": [64, 64]})
-    default = _submit(held)  # BC's lr: 1e-3
-    other = _submit(held, algo="valuedice")  # no lr at all: last either way
+    slow = submit_tiny_bc(held, algo_config={"lr": 1e-5})
+    fast = submit_tiny_bc(held, algo_config={"lr": 1e-2, "hidden": [64, 64]})
+    default = submit_tiny_bc(held)  # BC's lr: 1e-3
+    other = submit_tiny_bc(held, algo="valuedice")  # no lr at all: last either way
 
     assert _ids(held, sort="algo_config.lr") == [slow, default, fast, other]
     assert _ids(held, sort="-algo_config.lr") == [fast, default, slow, other]
@@ -123,7 +118,7 @@ def test_sort_and_show_a_config_field_with_its_defaults(held):
 def test_sort_and_show_the_end_and_late_scores(held, monkeypatch):
     # Curves are read in batches (a query's parameters are bounded): here one run a batch.
     monkeypatch.setattr("app.services.runs.SCORE_BATCH", 1)
-    rising, falling, unscored = _submit(held), _submit(held, seed=1), _submit(held, seed=2)
+    rising, falling, unscored = submit_tiny_bc(held), submit_tiny_bc(held, seed=1), submit_tiny_bc(held, seed=2)
     # End: the last evaluation; late: the mean of the last 40 % (2 of 3 points).
     for job_id, scores in ((rising, [10.0, 20.0, 90.0]), (falling, [80.0, 70.0, 60.0])):
         points = {"eval/normalized_score": [[100 * (i + 1), s] for i, s in enumerate(scores)]}

@@ -14,11 +14,9 @@ Select with ``-m browser``. CI installs chromium; elsewhere the tests skip witho
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import threading
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -26,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from browser_support import CHROMIUM, CHROMIUM_ARGS
+from browser_support import CHROMIUM, CHROMIUM_ARGS, api_call
 from conftest import TEST_TOKEN, TINY_BC, HeldExecutor, server_settings, wait_for
 
 pytestmark = pytest.mark.browser
@@ -46,13 +44,7 @@ class Served:
     """BC runs tagged ``lr`` by their learning rate: 1e-05, 0.01 and (the default) 0.001."""
 
     def call(self, path: str, body: dict | None = None) -> dict:
-        request = urllib.request.Request(
-            f"{self.url}{path}", method="GET" if body is None else "POST",
-            headers={"Content-Type": "application/json",
-                     "Authorization": f"Bearer {TEST_TOKEN}"},
-            data=None if body is None else json.dumps(body).encode())
-        with urllib.request.urlopen(request, timeout=10) as response:
-            return json.load(response)
+        return api_call(self.url, TEST_TOKEN, path, body)
 
 
 def _set(app, job_id: int, **values) -> None:

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import (TINY_BC, HeldExecutor, authenticated_client, job_of, server_settings)
+from conftest import (HeldExecutor, authenticated_client, job_of, server_settings,
+                      submit_tiny_bc)
 
 
 @pytest.fixture
@@ -19,11 +20,6 @@ def held(tmp_path, tmp_path_factory):
         yield client
 
 
-def _submit(client, **config) -> int:
-    response = client.post("/api/jobs", json={"kind": "imitate",
-                                              "config": {**TINY_BC, **config}})
-    assert response.status_code == 201, response.text
-    return response.json()["id"]
 
 
 def _finish(client, job_id: int, score: float | None = None) -> None:
@@ -42,7 +38,7 @@ def _finish(client, job_id: int, score: float | None = None) -> None:
 
 
 def test_rename_notes_tags_and_archive_one_run(held):
-    job_id = _submit(held)
+    job_id = submit_tiny_bc(held)
     response = held.patch(f"/api/jobs/{job_id}", json={
         "name": "baseline <b>", "notes": "# why\n*wide* net", "add_tags": ["a", "b"]})
     assert response.status_code == 200, response.text
@@ -65,7 +61,7 @@ def test_rename_notes_tags_and_archive_one_run(held):
 
 
 def test_bulk_archive_tag_and_delete(held):
-    ids = [_submit(held, seed=seed) for seed in range(3)]
+    ids = [submit_tiny_bc(held, seed=seed) for seed in range(3)]
     for job_id in ids[:2]:
         _finish(held, job_id)
     response = held.post("/api/jobs/bulk", json={"ids": ids, "action": "add_tags",
@@ -94,9 +90,9 @@ def test_bulk_archive_tag_and_delete(held):
 
 
 def test_search_by_config_value_and_score(held):
-    slow = _submit(held, algo="bc", algo_config={"lr": 1e-5})
-    fast = _submit(held, algo="bc", algo_config={"lr": 1e-2})
-    other = _submit(held, algo="valuedice", seed=3)
+    slow = submit_tiny_bc(held, algo="bc", algo_config={"lr": 1e-5})
+    fast = submit_tiny_bc(held, algo="bc", algo_config={"lr": 1e-2})
+    other = submit_tiny_bc(held, algo="valuedice", seed=3)
     _finish(held, slow, score=80.0)
     _finish(held, fast, score=20.0)
 
