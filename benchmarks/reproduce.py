@@ -419,7 +419,12 @@ PREDATED_FIELDS: dict[str, Callable[[dict[str, Any]], Any]] = {
     # and the policy was the actor's last iterate
     "actor_average": lambda saved: 0.0,
     # and the actor had no behaviour-cloning anchor
-    "bc_weight": lambda saved: 0.0}
+    "bc_weight": lambda saved: 0.0,
+    # ReprValueDICE took the penalty between expert and policy pairs, ValueDICE as now
+    "penalty_points": lambda saved: ("expert_policy" if saved["run"]["algo"] == "reprdice"
+                                     else "reference"),
+    # and f_xi saw (s, a)
+    "f_input": lambda saved: "state_action"}
 
 
 def stale_fields(run: Path) -> list[str]:

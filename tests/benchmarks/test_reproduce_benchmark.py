@@ -182,7 +182,10 @@ FIELDS_OF_KEPT_RUNS = {
                  "gradient_penalty", "gradient_penalty_target", "initial_states", "normalizer",
                  "orthogonal_reg", "penalize_features", "precision", "reference_actor",
                  "repr_batch_size", "repr_feature_dim", "repr_hidden", "repr_log_reg",
-                 "repr_lr", "repr_negatives", "repr_precision", "repr_steps", "update_order"}}
+                 "repr_lr", "repr_negatives", "repr_precision", "repr_steps", "update_order",
+                 # ReprValueDICE's penalty points changed default: runs made before these
+                 # fields are stale (the results pages say which rows used the old points).
+                 "penalty_points", "f_input"}}
 
 
 @pytest.mark.parametrize("algo", sorted(FIELDS_OF_KEPT_RUNS))
@@ -278,7 +281,7 @@ def test_grid_does_not_reuse_a_representation_made_with_another_config(tmp_path)
     expert, medium = tmp_path / "expert.npz", tmp_path / "medium.npz"
     save_dataset(linear_system_episodes(1, 60, seed=0), expert)
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
-    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0, counterfactuals=0,
                               experiments=["1", "2"], algos=["reprdice"], expert_dataset=str(expert),
                               medium_dataset=str(medium), rerun_stale=False, overrides={},
                               expert_episodes=None)
@@ -308,7 +311,7 @@ def test_grid_overrides_are_checked_and_reach_every_run(tmp_path):
     save_dataset(linear_system_episodes(40, 30, seed=1, expert=False, terminate_first=False), medium)
 
     def args(overrides):
-        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=2, first_seed=0,
+        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=2, first_seed=0, counterfactuals=0,
                                   experiments=["1"], algos=["bc"], expert_dataset=str(expert), medium_dataset=None,
                                   rerun_stale=False, overrides=overrides, expert_episodes=None)
 
@@ -371,7 +374,7 @@ def test_representation_overrides_reach_the_grid_representations(tmp_path):
     assert reproduce.stale_representations(tmp_path, tiny) == {}
     expert = tmp_path / "expert.npz"
     save_dataset(linear_system_episodes(1, 60, seed=0), expert)
-    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+    args = argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0, counterfactuals=0,
                               experiments=["1"], algos=["reprdice"], expert_dataset=str(expert),
                               medium_dataset=None, rerun_stale=False, overrides=overrides,
                               expert_episodes=None)
@@ -404,7 +407,7 @@ def test_grid_on_more_demonstrations_reaches_every_job_and_keeps_apart(tmp_path)
     save_dataset(linear_system_episodes(80, 20, seed=1, expert=False, terminate_first=False), medium)
 
     def args(count):
-        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0,
+        return argparse.Namespace(budget="tiny", tasks=["hopper"], seeds=1, first_seed=0, counterfactuals=0,
                                   experiments=["1", "2"], algos=["reprdice"],
                                   expert_dataset=str(expert), medium_dataset=str(medium),
                                   rerun_stale=False, overrides={}, expert_episodes=count)
